@@ -1,0 +1,172 @@
+"""``OGBenchTask``: a gymnasium env that resets into (start, goal) episodes of one worlddp task and
+observes pixels, the goal image, entity masks, contacts, proprioception, success and privileged state."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from worlddp.envs import keys
+from worlddp.envs.episodes import Episode
+from worlddp.envs.suites import EpisodeSuite, check_suite_fits, load_suite, sample_unsolved_episode
+from worlddp.envs.tasks import get_task
+
+
+def _box(shape, dtype, low=-np.inf, high=np.inf) -> spaces.Box:
+    return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
+
+
+class OGBenchTask(gym.Env):
+    """A worlddp task as a gymnasium env (use ``worlddp.envs.make_env`` for the TorchRL env).
+
+    Args:
+        task: one of ``worlddp.envs.TASKS``.
+        image_size: square render size (default 224, the paper's).
+        look: ``faithful`` or ``fast`` (no shadows, no multisampling).
+        episodes: an ``EpisodeSuite`` or the path of a manifest: resets take its episodes in order
+            (cycling), or the one named by ``reset(options={"episode": i})``. None: every reset draws a
+            fresh unsolved episode from the env's seeded generator.
+        render_masks: also render ``entity_masks`` (a segmentation pass, ~20 ms per frame on a CPU);
+            when False the key holds zeros.
+
+    Bool observations are emitted as uint8 (gymnasium has no bool Box); ``make_env`` casts them.
+    The reward is the paper's success at the step (play and evaluation are reward-free otherwise).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        task: str,
+        image_size: int = 224,
+        look: str = "faithful",
+        episodes: EpisodeSuite | str | Path | None = None,
+        render_masks: bool = True,
+    ):
+        self.task_spec = get_task(task)
+        self.sim = self.task_spec.make_simulator(image_size, look)
+        if isinstance(episodes, (str, Path)):
+            episodes = load_suite(episodes, task=self.task_spec.name)
+        elif episodes is not None and episodes.task != self.task_spec.name:
+            raise ValueError(f"episode suite of task {episodes.task!r} given to a {self.task_spec.name!r} env")
+        if episodes is not None:
+            check_suite_fits(episodes, self.sim)
+        self.suite = episodes
+        self.render_masks = render_masks
+        self.episode: Episode | None = None
+        self.goal_entity_labels: np.ndarray | None = None
+        self._resets = 0
+        self._goal_pixels: np.ndarray | None = None
+        self._goal_objects = None
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+        self.observation_space = self._make_observation_space()
+
+    # ------------------------------------------------------------------------------------- spaces
+    def _make_observation_space(self) -> spaces.Dict:
+        size, sim = self.sim.image_size, self.sim
+        image = _box((3, size, size), np.uint8, 0, 255)
+        flag = _box((1,), np.uint8, 0, 1)
+        privileged = {
+            "qpos": _box((sim.model.nq,), np.float32),
+            "qvel": _box((sim.model.nv,), np.float32),
+            "cube_pos": _box((sim.num_cubes, 3), np.float32),
+            "goal_cube_pos": _box((sim.num_cubes, 3), np.float32),
+        }
+        if sim.is_scene:
+            for prefix in ("", "goal_"):
+                privileged[f"{prefix}button_states"] = _box((2,), np.int64, 0, 1)
+                privileged[f"{prefix}drawer_pos"] = _box((1,), np.float32)
+                privileged[f"{prefix}window_pos"] = _box((1,), np.float32)
+        return spaces.Dict(
+            {
+                keys.PIXELS: image,
+                keys.GOAL_PIXELS: image,
+                keys.ENTITY_MASKS: _box((len(self.task_spec.entities), size, size), np.uint8, 0, 1),
+                keys.CONTACT: _box((sim.num_objects,), np.uint8, 0, 1),
+                keys.SUCCESS: flag,
+                keys.SUCCESS_OGBENCH: flag,
+                keys.CUBES_PLACED: _box((1,), np.int64, 0, sim.num_cubes),
+                keys.BUTTONS_MATCH: flag,
+                keys.EE_POS: _box((3,), np.float32),
+                keys.EE_YAW: _box((1,), np.float32),
+                keys.EE_VEL: _box((3,), np.float32),
+                keys.GRIPPER_OPENING: _box((1,), np.float32, 0.0, 1.0),
+                keys.EPISODE_INDEX: _box((1,), np.int64, 0, np.iinfo(np.int64).max),
+                keys.PRIVILEGED: spaces.Dict(privileged),
+            }
+        )
+
+    # --------------------------------------------------------------------------------- episodes
+    def _next_episode(self, options: dict | None) -> tuple[int, Episode]:
+        requested = (options or {}).get("episode")
+        if self.suite is None:
+            if requested is not None:
+                raise ValueError("reset(options={'episode': i}) needs an env made with episodes=MANIFEST")
+            return self._resets, sample_unsolved_episode(self.task_spec, self.sim, self.np_random)
+        index = self._resets % len(self.suite) if requested is None else int(requested)
+        if not 0 <= index < len(self.suite):
+            raise ValueError(f"episode {index} is out of range: the suite has {len(self.suite)} episodes")
+        return index, self.suite[index]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._resets = 0
+        self._episode_index, self.episode = self._next_episode(options)
+        self._resets += 1
+        sim = self.sim
+        sim.set_state(self.episode.goal)
+        self._goal_objects = sim.object_state()
+        self._goal_pixels = sim.render().transpose(2, 0, 1)
+        self.goal_entity_labels = sim.render_labels() if self.render_masks else None
+        sim.set_state(self.episode.start)
+        sim.set_goal(self._goal_objects)
+        return self._observe(), {}
+
+    def step(self, action):
+        self.sim.step(action)
+        obs = self._observe()
+        return obs, float(obs[keys.SUCCESS][0]), False, False, {}
+
+    # ------------------------------------------------------------------------------ observation
+    def _observe(self) -> dict:
+        sim, goal = self.sim, self._goal_objects
+        objects = sim.object_state()
+        result = self.task_spec.success(objects, goal)
+        num_entities = len(self.task_spec.entities)
+        if self.render_masks:
+            labels = sim.render_labels()
+            masks = (labels[None] == np.arange(num_entities, dtype=np.uint8)[:, None, None]).astype(np.uint8)
+        else:
+            masks = np.zeros((num_entities, sim.image_size, sim.image_size), dtype=np.uint8)
+        state = sim.get_state()
+        privileged = {
+            "qpos": state.qpos.astype(np.float32),
+            "qvel": state.qvel.astype(np.float32),
+            "cube_pos": objects.cube_pos.astype(np.float32),
+            "goal_cube_pos": np.asarray(goal.cube_pos, dtype=np.float32),
+        }
+        if sim.is_scene:
+            for prefix, obj in (("", objects), ("goal_", goal)):
+                privileged[f"{prefix}button_states"] = np.asarray(obj.button_states, dtype=np.int64)
+                privileged[f"{prefix}drawer_pos"] = np.array([obj.drawer_pos], dtype=np.float32)
+                privileged[f"{prefix}window_pos"] = np.array([obj.window_pos], dtype=np.float32)
+        return {
+            keys.PIXELS: sim.render().transpose(2, 0, 1),
+            keys.GOAL_PIXELS: self._goal_pixels,
+            keys.ENTITY_MASKS: masks,
+            keys.CONTACT: sim.contacts().astype(np.uint8),
+            keys.SUCCESS: np.array([result.success], dtype=np.uint8),
+            keys.SUCCESS_OGBENCH: np.array([result.success_ogbench], dtype=np.uint8),
+            keys.CUBES_PLACED: np.array([result.cubes_placed], dtype=np.int64),
+            keys.BUTTONS_MATCH: np.array([result.buttons_match], dtype=np.uint8),
+            **sim.proprio(),
+            keys.EPISODE_INDEX: np.array([self._episode_index], dtype=np.int64),
+            keys.PRIVILEGED: privileged,
+        }
+
+    def close(self):
+        self.sim.close()

@@ -1,0 +1,1 @@
+"""Evaluation: figures now; the harness, metrics and reports arrive with the hierarchical policy."""
