@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from worlddp.envs import keys
 from worlddp.envs.episodes import Episode
-from worlddp.envs.suites import EpisodeSuite, check_suite_fits, load_suite, sample_unsolved_episode
+from worlddp.envs.suites import EpisodeSuite, check_suite_fits, load_suite, sample_unsolved_episode, task_rng
 from worlddp.envs.tasks import get_task
 
 
@@ -114,6 +114,7 @@ class OGBenchTask(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
+            self.np_random = task_rng(self.task_spec.name, seed)
             self._resets = 0
         self._episode_index, self.episode = self._next_episode(options)
         self._resets += 1

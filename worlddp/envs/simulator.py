@@ -10,10 +10,12 @@ logic), which is why ``ogbench`` is pinned.
 
 from __future__ import annotations
 
+import os
 import warnings
 
 import mujoco
 import numpy as np
+import ogbench  # noqa: F401  (registers the OGBench env ids)
 from ogbench.manipspace import lie
 
 from worlddp.envs.state import ObjectState, SimState
@@ -23,9 +25,10 @@ MIN_IMAGE_SIZE = 16
 MAX_IMAGE_SIZE = 1024
 SCENE_LIGHT_DIFFUSE = 0.6  # stable-worldmodel's scene light (OGBench default 0.7)
 _GRIPPER_BODY_PREFIX = "ur5e/robotiq/"
+_GEOM_TYPE = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing arrays with the enum is elementwise Python
 
 _GL_HELP = (
-    "MuJoCo could not create an OpenGL context for offscreen rendering (MUJOCO_GL={backend!r}): {error}\n"
+    "MuJoCo could not create an OpenGL context for offscreen rendering (MUJOCO_GL={backend!r}): {error}. "
     "worlddp renders headless through EGL by default (it sets MUJOCO_GL=egl when imported before mujoco; "
     "otherwise export MUJOCO_GL=egl yourself). Install the EGL/Mesa libraries "
     "(Debian/Ubuntu: `apt-get install libegl1 libgl1 libgles2 libgl1-mesa-dri`), or pick another backend: "
@@ -35,6 +38,22 @@ _GL_HELP = (
 
 class RenderBackendError(RuntimeError):
     """No OpenGL backend could be created for MuJoCo's offscreen renderer."""
+
+
+def _backend_error(error: BaseException) -> RenderBackendError:
+    return RenderBackendError(_GL_HELP.format(backend=os.environ.get("MUJOCO_GL"), error=error))
+
+
+
+def _load_ogbench_class(entry_point: str):
+    """The OGBench env class; its module imports dm_control, which loads the OpenGL backend named by
+    MUJOCO_GL at import time, so a missing GL stack shows up here first."""
+    from gymnasium.envs.registration import load_env_creator
+
+    try:
+        return load_env_creator(entry_point)
+    except (ImportError, OSError, RuntimeError, AttributeError) as error:
+        raise _backend_error(error) from error
 
 
 def check_image_size(image_size: int, source: str = "image_size") -> int:
@@ -79,8 +98,6 @@ class Simulator:
         light_diffuse: float | None = None,
     ):
         import gymnasium as gym
-        import ogbench  # noqa: F401  (registers the OGBench ids)
-        from gymnasium.envs.registration import load_env_creator
 
         if look not in LOOKS:
             raise ValueError(f"look={look!r} is not one of {LOOKS}")
@@ -98,7 +115,7 @@ class Simulator:
                 "pixel_transparent_arm": False,
                 "terminate_at_goal": False,
             }
-            self._env = load_env_creator(registered.entry_point)(**kwargs)
+            self._env = _load_ogbench_class(registered.entry_point)(**kwargs)
         self._compile_without_rendering()
         self._style(light_diffuse)
         self._index_entities(entity_bodies)
@@ -239,9 +256,7 @@ class Simulator:
         try:
             self._env._initialize_renderer()
         except Exception as error:  # the GL stack fails in many ways (ImportError, RuntimeError, FatalError)
-            import os
-
-            raise RenderBackendError(_GL_HELP.format(backend=os.environ.get("MUJOCO_GL"), error=error)) from error
+            raise _backend_error(error) from error
 
     def render(self) -> np.ndarray:
         """(H, W, 3) uint8 RGB from ``front_pixels``."""
@@ -252,7 +267,7 @@ class Simulator:
         """(H, W) uint8 entity ids from MuJoCo's segmentation render: 0 robot, 1 background, 2.. objects."""
         self._renderer_ready()
         seg = self._env.render(segmentation=True)  # (H, W, 2): object id, object type
-        geom = np.where(seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM, seg[..., 0], -1)
+        geom = np.where(seg[..., 1] == _GEOM_TYPE, seg[..., 0], -1)
         return self._geom_entity[geom]  # index -1 is the "nothing drawn" slot
 
     # -------------------------------------------------------------------------------- arrangements

@@ -8,6 +8,7 @@ goal state when an env resets into the episode, so a manifest is look- and resol
 from __future__ import annotations
 
 import json
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -67,6 +68,11 @@ class EpisodeSuite:
         return path
 
 
+def task_rng(task: str, seed: int) -> np.random.Generator:
+    """The episode generator of ``task`` for ``seed``: tasks with the same seed draw unrelated episodes."""
+    return np.random.default_rng([seed, zlib.crc32(task.encode())])
+
+
 def sample_unsolved_episode(spec: TaskSpec, sim: Simulator, rng: np.random.Generator) -> Episode:
     """Draw episodes until one whose start does not already satisfy the goal (paper criterion)."""
     for _ in range(MAX_SAMPLING_TRIES):
@@ -89,7 +95,7 @@ def generate_suite(
     own_sim = sim is None
     sim = sim or spec.make_simulator(image_size=64, look="fast")
     try:
-        rng = np.random.default_rng(seed)
+        rng = task_rng(spec.name, seed)
         episodes = [sample_unsolved_episode(spec, sim, rng) for _ in range(num_episodes)]
     finally:
         if own_sim:
