@@ -13,29 +13,41 @@ from tests.conftest import TEST_IMAGE_SIZE
 from worlddp.envs import OGBenchTask, generate_suite, get_task, make_env
 
 
-def move_to(sim, target, gripper, steps):
-    """Proportional end-effector control towards ``target``; returns contacts seen at each step."""
+def cube_yaw(sim, cube: int) -> float:
+    w, x, y, z = sim.data.joint(f"object_joint_{cube}").qpos[3:]
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def move_to(sim, target, yaw, gripper, steps):
+    """Proportional end-effector control towards ``target`` with the fingers square to ``yaw``;
+    returns the contacts seen at each step."""
     seen = []
     for _ in range(steps):
-        delta = (np.asarray(target) - sim.proprio()["ee_pos"]) / 0.01
-        sim.step(np.concatenate([np.clip(delta, -1, 1), [0.0, gripper]]))
+        proprio = sim.proprio()
+        delta = (np.asarray(target) - proprio["ee_pos"]) / 0.01
+        turn = (yaw - proprio["ee_yaw"][0] + np.pi / 4) % (np.pi / 2) - np.pi / 4  # a cube is square
+        sim.step(np.concatenate([np.clip(delta, -1, 1), [np.clip(turn / 0.3, -1, 1), gripper]]))
         seen.append(sim.contacts().copy())
     return np.array(seen)
 
 
-@pytest.mark.parametrize("task, cube", [("cube-single", 0), ("cube-triple", 2)])
-def test_grasping_a_cube_is_labelled_as_contact_with_that_cube_only(task, cube):
+@pytest.mark.parametrize("task", ["cube-single", "cube-triple"])
+def test_grasping_a_cube_is_labelled_as_contact_with_that_cube_only(task):
     spec = get_task(task)
     sim = spec.make_simulator(image_size=TEST_IMAGE_SIZE, look="fast")
-    sim.set_state(generate_suite(task, 1, seed=0).episodes[0].start)
-    assert not sim.contacts().any(), "the arm starts in the air"
-    above = sim.object_state().cube_pos[cube] + [0, 0, 0.10]
-    approach = np.concatenate([move_to(sim, above, 1.0, 40), move_to(sim, above - [0, 0, 0.10], 1.0, 30)])
-    grasp = move_to(sim, above - [0, 0, 0.10], -1.0, 15)
+    for cube in range(sim.num_cubes):
+        sim.set_state(generate_suite(task, 1, seed=0).episodes[0].start)
+        assert not sim.contacts().any(), "the arm starts in the air"
+        above = sim.object_state().cube_pos[cube] + [0, 0, 0.10]
+        yaw = cube_yaw(sim, cube)
+        centre = above - [0, 0, 0.10]
+        approach = np.concatenate([move_to(sim, above, yaw, -1.0, 40), move_to(sim, centre, yaw, -1.0, 30)])  # open
+        grasp = move_to(sim, centre, yaw, 1.0, 15)  # close
+        assert not approach.any(), "open fingers straddle the cube without touching it"
+        assert grasp[-5:, cube].all(), f"closed fingers touch cube {cube}"
+        assert sim.proprio()["gripper_state"][0] < 0.9, "the cube keeps the fingers from closing fully"
+        assert not np.delete(grasp, cube, axis=1).any(), "no other cube is touched"
     sim.close()
-    assert not approach[:20].any()
-    assert grasp[-5:, cube].all(), "closed fingers touch the cube"
-    assert not np.delete(grasp, cube, axis=1).any(), "no other cube is touched"
 
 
 def test_unknown_task_lists_the_known_ones():

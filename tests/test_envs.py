@@ -26,7 +26,7 @@ def expected_keys(task: str) -> dict:
         keys.EE_POS: ((3,), torch.float32),
         keys.EE_YAW: ((1,), torch.float32),
         keys.EE_VEL: ((3,), torch.float32),
-        keys.GRIPPER_OPENING: ((1,), torch.float32),
+        keys.GRIPPER_STATE: ((1,), torch.float32),
         keys.EPISODE_INDEX: ((1,), torch.int64),
         keys.QPOS: ((nq,), torch.float32),
         keys.QVEL: ((nv,), torch.float32),

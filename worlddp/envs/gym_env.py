@@ -93,7 +93,7 @@ class OGBenchTask(gym.Env):
                 keys.EE_POS: _box((3,), np.float32),
                 keys.EE_YAW: _box((1,), np.float32),
                 keys.EE_VEL: _box((3,), np.float32),
-                keys.GRIPPER_OPENING: _box((1,), np.float32, 0.0, 1.0),
+                keys.GRIPPER_STATE: _box((1,), np.float32, 0.0, 1.0),
                 keys.EPISODE_INDEX: _box((1,), np.int64, 0, np.iinfo(np.int64).max),
                 keys.PRIVILEGED: spaces.Dict(privileged),
             }

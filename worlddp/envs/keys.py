@@ -16,7 +16,7 @@ buttons_match          (1,)                   bool     buttons in their goal sta
 ee_pos                 (3,)                   float32  end-effector (pinch site) position, metres
 ee_yaw                 (1,)                   float32  end-effector yaw, radians
 ee_vel                 (3,)                   float32  end-effector linear velocity, m/s
-gripper_opening        (1,)                   float32  0 closed .. 1 open
+gripper_state          (1,)                   float32  0 fully open .. 1 fully closed
 episode_index          (1,)                   int64    index of the episode in the suite (or reset count)
 ("privileged", ...)                                    simulator and object state (below)
 =====================  =====================  =======  ===========================================
@@ -37,7 +37,7 @@ BUTTONS_MATCH = "buttons_match"
 EE_POS = "ee_pos"
 EE_YAW = "ee_yaw"
 EE_VEL = "ee_vel"
-GRIPPER_OPENING = "gripper_opening"
+GRIPPER_STATE = "gripper_state"
 EPISODE_INDEX = "episode_index"
 
 PRIVILEGED = "privileged"

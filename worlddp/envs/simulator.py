@@ -220,18 +220,20 @@ class Simulator:
         env.post_step()
 
     def proprio(self) -> dict[str, np.ndarray]:
-        """End-effector position (3), yaw (1), linear velocity (3) and gripper opening in [0, 1] (1)."""
+        """End-effector position (3), yaw (1), linear velocity (3) and gripper state (1): OGBench's
+        ``proprio/gripper_opening``, which despite its name is 0 fully open .. 1 fully closed (the
+        action's last entry moves it: +1 closes, -1 opens)."""
         env = self._env
         site = env._pinch_site_id
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, site, vel, 0)
         yaw = lie.SO3.from_matrix(self.data.site_xmat[site].reshape(3, 3)).compute_yaw_radians()
-        opening = np.clip(self.data.qpos[env._gripper_opening_joint_id] / 0.8, 0.0, 1.0)
+        closure = np.clip(self.data.qpos[env._gripper_opening_joint_id] / 0.8, 0.0, 1.0)
         return {
             "ee_pos": self.data.site_xpos[site].astype(np.float32),
             "ee_yaw": np.array([yaw], dtype=np.float32),
             "ee_vel": vel[3:].astype(np.float32),  # world-frame linear velocity (rotational part first)
-            "gripper_opening": np.array([opening], dtype=np.float32),
+            "gripper_state": np.array([closure], dtype=np.float32),
         }
 
     def contacts(self) -> np.ndarray:
