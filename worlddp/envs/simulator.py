@@ -87,6 +87,8 @@ class Simulator:
         look: ``"faithful"`` (the model's shadows and 4x multisampling) or ``"fast"`` (no shadows, no
             multisampling: about 4x cheaper on a CPU, a different look; use one look for train and eval).
         light_diffuse: diffuse intensity of the global light, or None to keep OGBench's.
+        mode: OGBench's ``"task"`` (worlddp sets start and goal states itself) or ``"data_collection"``
+            (play: OGBench randomises the scene at reset and keeps a current sub-task target).
     """
 
     def __init__(
@@ -96,6 +98,7 @@ class Simulator:
         image_size: int = 224,
         look: str = "faithful",
         light_diffuse: float | None = None,
+        mode: str = "task",
     ):
         import gymnasium as gym
 
@@ -114,6 +117,7 @@ class Simulator:
                 "height": self.image_size,
                 "pixel_transparent_arm": False,
                 "terminate_at_goal": False,
+                "mode": mode,
             }
             self._env = _load_ogbench_class(registered.entry_point)(**kwargs)
         self._compile_without_rendering()
@@ -126,13 +130,10 @@ class Simulator:
     # ----------------------------------------------------------------------------------------- setup
     def _compile_without_rendering(self) -> None:
         env = self._env
-        # OGBench's task-mode reset renders a goal frame and a first observation; shadow the render so that
-        # compiling the model needs no OpenGL (suite generation and state-only collection never render).
+        # worlddp renders through render()/render_labels() only; OGBench's reset would render a goal frame and
+        # a first observation. Without that, compiling and play resets need no OpenGL at all.
         env.compute_observation = lambda: None
-        try:
-            env.reset(seed=0, options=dict(task_id=1))
-        finally:
-            del env.compute_observation
+        env.reset(seed=0, options=dict(task_id=1))
         self.model: mujoco.MjModel = env._model
         self.data: mujoco.MjData = env._data
 
@@ -184,6 +185,20 @@ class Simulator:
         # OGBench bookkeeping: previous-step info (button edge detection) and derived quantities.
         self._env.pre_step()
         self._env.post_step()
+
+    def play_reset(self, rng: np.random.Generator) -> None:
+        """OGBench's own data-collection reset (random arm pose, objects, buttons, drawer and window, and a
+        first sub-task target), drawn from ``rng``. Needs ``mode="data_collection"``."""
+        self._env.np_random = rng
+        self._env.reset()
+
+    def set_new_target(self, p_stack: float) -> None:
+        """Pick the next play sub-task target (OGBench's ``set_new_target``; ``p_stack``: cube stacking)."""
+        self._env.set_new_target(return_info=False, p_stack=p_stack)
+
+    def ob_info(self) -> dict:
+        """OGBench's observation info dict (proprio/*, privileged/*, time, ...), what its oracles read."""
+        return self._env.compute_ob_info()
 
     def object_state(self) -> ObjectState:
         cubes = np.stack([self.data.joint(f"object_joint_{i}").qpos[:3].copy() for i in range(self.num_cubes)])

@@ -28,6 +28,7 @@ class TaskSpec:
         success: the criteria, ``success(state, goal) -> Success`` on privileged object states.
         sample_episode: draws one (start, goal) episode, ``sample_episode(simulator, rng)``.
         light_diffuse: global light of the stable-worldmodel look (None keeps OGBench's).
+        play_stack_prob: range of OGBench's per-episode probability of stacking a cube in play data.
     """
 
     name: str
@@ -38,6 +39,7 @@ class TaskSpec:
     success: Callable[[ObjectState, ObjectState], Success]
     sample_episode: Callable[[Simulator, np.random.Generator], episodes.Episode]
     light_diffuse: float | None = None
+    play_stack_prob: tuple[float, float] = (0.0, 0.0)
 
     @property
     def entities(self) -> tuple[str, ...]:
@@ -48,8 +50,8 @@ class TaskSpec:
     def is_scene(self) -> bool:
         return self.success is scene_success
 
-    def make_simulator(self, image_size: int = 224, look: str = "faithful") -> Simulator:
-        return Simulator(self.ogbench_id, self.object_bodies, image_size, look, self.light_diffuse)
+    def make_simulator(self, image_size: int = 224, look: str = "faithful", mode: str = "task") -> Simulator:
+        return Simulator(self.ogbench_id, self.object_bodies, image_size, look, self.light_diffuse, mode)
 
 
 _SCENE_OBJECTS = ("cube", "button_0", "button_1", "drawer", "window")
@@ -75,6 +77,7 @@ TASKS: dict[str, TaskSpec] = {
             budget=600,
             success=cube_success,
             sample_episode=episodes.sample_cube_episode,
+            play_stack_prob=(0.05, 0.35),
         ),
         TaskSpec(
             name="scene-direct",
@@ -85,6 +88,7 @@ TASKS: dict[str, TaskSpec] = {
             success=scene_success,
             sample_episode=episodes.sample_scene_direct_episode,
             light_diffuse=SCENE_LIGHT_DIFFUSE,
+            play_stack_prob=(0.5, 0.5),
         ),
         TaskSpec(
             name="scene-composite",
@@ -95,6 +99,7 @@ TASKS: dict[str, TaskSpec] = {
             success=scene_success,
             sample_episode=episodes.sample_scene_composite_episode,
             light_diffuse=SCENE_LIGHT_DIFFUSE,
+            play_stack_prob=(0.5, 0.5),
         ),
     )
 }

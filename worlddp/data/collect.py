@@ -1,0 +1,172 @@
+"""The state pass: play episodes through TorchRL collectors into a dataset directory, resumably.
+
+The dataset holds the first ``episodes`` healthy episode ids (0, 1, 2, ... skipping rejected scene
+episodes), whatever the number of workers and however often the run was interrupted: each episode is a
+function of (seed, task, id) only, every pass attempts the smallest ids not yet stored or rejected, and
+extra work a pass needs to keep workers in step runs on throwaway padding ids.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from functools import partial
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector, MultiSyncCollector
+from tqdm import tqdm
+
+from worlddp.data import keys as dk
+from worlddp.data.play_env import PlayEnv
+from worlddp.data.play_policy import ORACLE_KINDS, OraclePlayPolicy
+from worlddp.data.storage import CARD, STATES, SlotStore, check_same_config, load_card, new_card, update_counts, write_json_atomic
+from worlddp.envs import keys
+from worlddp.envs.tasks import get_task
+
+PADDING_ID_BASE = 2**40  # episode ids at or above this are padding and never stored
+_NOT_STORED = (dk.ORACLE_INFO, "done", "terminated", "truncated", "next", "collector")
+
+
+@dataclass(frozen=True)
+class CollectionConfig:
+    """What determines the content of a play dataset (a directory refuses any other)."""
+
+    task: str
+    episodes: int
+    episode_len: int = 200
+    seed: int = 0
+    oracle: str = "plan"
+    noise: float = 0.1
+
+    def __post_init__(self):
+        get_task(self.task)
+        if self.episodes < 1 or self.episode_len < 2:
+            raise ValueError(f"episodes={self.episodes} and episode_len={self.episode_len} must be >= 1 and >= 2")
+        if self.oracle not in ORACLE_KINDS:
+            raise ValueError(f"oracle={self.oracle!r} is not one of {ORACLE_KINDS}")
+
+
+def scene_episode_is_healthy(cube_pos: torch.Tensor) -> bool:
+    """OGBench's health check: the cube stays in view unless it is in the drawer.
+
+    ``cube_pos``: (L, 1, 3) positions over the episode."""
+    y, z = cube_pos[:, 0, 1], cube_pos[:, 0, 2]
+    too_far_right = (y >= 0.29).any()
+    too_far_left_outside_drawer = ((y <= -0.3) & ((z < 0.06) | (z > 0.08))).any()
+    return not bool(too_far_right or too_far_left_outside_drawer)
+
+
+def split_episodes(batch: TensorDictBase, episode_len: int) -> dict[int, TensorDictBase]:
+    """Complete episodes of a collector batch, keyed by id, each (L,) rows in step order."""
+    flat = batch.reshape(-1)
+    ids = flat[dk.EPISODE].squeeze(-1)
+    out = {}
+    for episode in ids.unique().tolist():
+        rows = flat[ids == episode]
+        rows = rows[rows[dk.STEP].squeeze(-1).argsort()]
+        if rows.shape[0] != episode_len or not torch.equal(rows[dk.STEP].squeeze(-1), torch.arange(episode_len)):
+            raise RuntimeError(f"episode {episode} arrived incomplete ({rows.shape[0]} of {episode_len} steps)")
+        out[int(episode)] = rows.exclude(*_NOT_STORED)
+    return out
+
+
+class PlayWriter:
+    """Owns a dataset directory during the state pass: checks its config, stores and commits episodes."""
+
+    def __init__(self, root: str | Path, config: CollectionConfig):
+        self.root = Path(root)
+        self.config = config
+        requested = asdict(config)
+        task = requested.pop("task")
+        if (self.root / CARD).exists():
+            card = load_card(self.root)
+            check_same_config({"task": card["task"], **card["collection"]}, {"task": task, **requested}, self.root)
+        else:
+            self.root.mkdir(parents=True, exist_ok=True)
+            card = new_card(task, requested)
+            update_counts(card)
+            write_json_atomic(self.root / CARD, card)
+        self.card = card
+        self.store = SlotStore(self.root / STATES, config.episodes, config.episode_len, len(card["episode_ids"]))
+
+    @property
+    def done(self) -> int:
+        return len(self.card["episode_ids"])
+
+    def pending(self) -> list[int]:
+        """The smallest ids neither stored nor rejected, as many as are still missing."""
+        seen = set(self.card["episode_ids"]) | set(self.card["rejected_ids"])
+        out, candidate = [], 0
+        while len(out) < self.config.episodes - self.done:
+            if candidate not in seen:
+                out.append(candidate)
+            candidate += 1
+        return out
+
+    def commit(self, episodes: dict[int, TensorDictBase], attempted: list[int]) -> int:
+        """Store the healthy episodes among ``attempted`` (in id order), record the rejected ones, then
+        replace the card. Returns how many were stored."""
+        stored = 0
+        for episode in sorted(attempted):
+            rows = episodes[episode]
+            if get_task(self.config.task).is_scene and not scene_episode_is_healthy(rows.get(keys.CUBE_POS)):
+                self.card["rejected_ids"].append(episode)
+                continue
+            self.store.write(self.done, rows)
+            self.card["episode_ids"].append(episode)  # listed in memory; on disk only with the card below
+            stored += 1
+        update_counts(self.card)
+        write_json_atomic(self.root / CARD, self.card)
+        return stored
+
+
+def _worker_lists(ids: list[int], workers: int) -> list[list[int]]:
+    """Round-robin ids over workers, each list padded to the same length with throwaway ids."""
+    lists = [ids[w::workers] for w in range(workers)]
+    length = max(len(lst) for lst in lists)
+    pad = iter(range(PADDING_ID_BASE, PADDING_ID_BASE + workers * length))
+    return [lst + [next(pad) for _ in range(length - len(lst))] for lst in lists]
+
+
+def _make_collector(config: CollectionConfig, lists: list[list[int]]):
+    env_fns = [partial(PlayEnv, config.task, lst, config.episode_len, config.seed) for lst in lists]
+    policy_factory = partial(OraclePlayPolicy, config.task, config.seed, config.oracle, config.noise)
+    per_worker = config.episode_len  # one whole episode per worker per batch
+    total = len(lists) * len(lists[0]) * per_worker
+    if len(lists) == 1:
+        return Collector(
+            env_fns[0],
+            policy_factory=policy_factory,
+            frames_per_batch=per_worker,
+            total_frames=total,
+            auto_register_policy_transforms=False,
+        )
+    return MultiSyncCollector(
+        env_fns,
+        policy_factory=policy_factory,
+        frames_per_batch=per_worker * len(lists),
+        total_frames=total,
+        num_sub_threads=1,
+    )
+
+
+def collect(root: str | Path, config: CollectionConfig, workers: int = 1, progress: bool = True) -> dict:
+    """Collect (or finish collecting) the play dataset of ``config`` into ``root``; returns the card."""
+    if workers < 1:
+        raise ValueError(f"workers={workers} must be at least 1")
+    writer = PlayWriter(root, config)
+    bar = tqdm(total=config.episodes, initial=writer.done, desc=f"collect {config.task}", unit="ep", disable=not progress)
+    while ids := writer.pending():
+        lists = _worker_lists(ids, min(workers, len(ids)))
+        collector = _make_collector(config, lists)
+        try:
+            for batch in collector:
+                episodes = split_episodes(batch, config.episode_len)
+                attempted = [i for i in episodes if i < PADDING_ID_BASE]
+                bar.update(writer.commit(episodes, attempted))
+        finally:
+            collector.shutdown()
+    bar.close()
+    return writer.card
+
