@@ -113,6 +113,8 @@ class PlayWriter:
             if get_task(self.config.task).is_scene and not scene_episode_is_healthy(rows.get(keys.CUBE_POS)):
                 self.card["rejected_ids"].append(episode)
                 continue
+            first_row = self.done * self.config.episode_len
+            rows.set(dk.ROW, torch.arange(first_row, first_row + self.config.episode_len).unsqueeze(-1))
             self.store.write(self.done, rows)
             self.card["episode_ids"].append(episode)  # listed in memory; on disk only with the card below
             stored += 1

@@ -1,0 +1,107 @@
+"""TorchRL samplers over play datasets, each drawing frames of one episode only.
+
+Episodes are fixed-length row blocks (slot k: rows [k L, (k + 1) L)), so "within one episode" is index
+arithmetic: a sampler draws a slot among the allowed ones (a split) and steps inside it. Every sampler
+returns flat row indices; the buffer's batch is reshaped by the caller (see ``PlayData``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torchrl.data.replay_buffers.samplers import Sampler
+
+
+class _EpisodeSampler(Sampler):
+    """Base: ``slots`` are the episode slots to draw from, ``episode_len`` their length."""
+
+    requires_shared_state = False
+
+    def __init__(self, slots: torch.Tensor, episode_len: int):
+        self.slots = torch.as_tensor(slots, dtype=torch.long)
+        self.episode_len = int(episode_len)
+        if self.slots.numel() == 0:
+            raise ValueError("no episodes to sample from (is the split empty? collect more episodes)")
+
+    def _draw_slots(self, count: int) -> torch.Tensor:
+        return self.slots[torch.randint(len(self.slots), (count,), generator=self._rng)]
+
+    def _rand(self, *shape: int) -> torch.Tensor:
+        return torch.rand(*shape, generator=self._rng)
+
+    def _empty(self) -> None:
+        return None
+
+    def dumps(self, path) -> None:  # stateless: nothing to save
+        return None
+
+    def loads(self, path) -> None:
+        return None
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        return None
+
+
+class FrameSampler(_EpisodeSampler):
+    """Single frames, uniform over the allowed episodes' steps."""
+
+    def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        steps = torch.randint(self.episode_len, (batch_size,), generator=self._rng)
+        return self._draw_slots(batch_size) * self.episode_len + steps, {}
+
+
+class DynamicsWindowSampler(_EpisodeSampler):
+    """``n_frames`` frames at random strictly increasing steps inside a ``window``-step span of one episode.
+
+    ``batch_size`` counts frames and must be a multiple of ``n_frames``; rows come window by window.
+    """
+
+    def __init__(self, slots: torch.Tensor, episode_len: int, n_frames: int = 5, window: int = 100):
+        super().__init__(slots, episode_len)
+        if not 2 <= n_frames <= min(window, episode_len):
+            raise ValueError(
+                f"n_frames={n_frames} must be between 2 and min(window={window}, episode_len={episode_len})"
+            )
+        self.n_frames, self.window = n_frames, window
+
+    def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        if batch_size % self.n_frames:
+            raise ValueError(f"batch_size={batch_size} is not a multiple of n_frames={self.n_frames}")
+        count, n = batch_size // self.n_frames, self.n_frames
+        span = min(self.window, self.episode_len)
+        # first frame: anywhere that leaves room for the n - 1 later ones in the episode
+        first = (self._rand(count) * (self.episode_len - n + 1)).long()
+        room = torch.clamp(self.episode_len - first, max=span) - 1  # later offsets in 1..room
+        # n - 1 distinct offsets in 1..room: the smallest random keys among the valid positions
+        keys = self._rand(count, span - 1)
+        keys[torch.arange(span - 1) >= room[:, None]] = 2.0
+        offsets = keys.topk(n - 1, dim=1, largest=False).indices.sort(dim=1).values + 1
+        steps = torch.cat([first[:, None], first[:, None] + offsets], dim=1)  # (count, n), increasing
+        return (self._draw_slots(count)[:, None] * self.episode_len + steps).reshape(-1), {}
+
+
+class PolicyPairSampler(_EpisodeSampler):
+    """(current, goal) frame pairs: step t and t + k with k uniform in 1..``horizon`` inside the episode.
+
+    ``batch_size`` counts frames (2 per pair); rows come pair by pair.
+    """
+
+    def __init__(self, slots: torch.Tensor, episode_len: int, horizon: int = 40):
+        super().__init__(slots, episode_len)
+        if horizon < 1 or episode_len < 2:
+            raise ValueError(f"horizon={horizon} must be >= 1 and episodes must have >= 2 steps")
+        self.horizon = horizon
+
+    def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        if batch_size % 2:
+            raise ValueError(f"batch_size={batch_size} must be even (current and goal frame per pair)")
+        count = batch_size // 2
+        current = (self._rand(count) * (self.episode_len - 1)).long()
+        max_k = torch.clamp(self.episode_len - 1 - current, max=self.horizon)
+        k = 1 + (self._rand(count) * max_k).long()
+        steps = torch.stack([current, current + k], dim=1)
+        return (self._draw_slots(count)[:, None] * self.episode_len + steps).reshape(-1), {}
