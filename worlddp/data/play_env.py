@@ -47,6 +47,7 @@ _SCENE_ORACLE_INFO = (
     "privileged/button_0_state",
     "privileged/button_1_state",
 )
+_VECTOR_SUFFIXES = ("_pos",)  # xyz positions; every other entry is a scalar (yaws, states, ids, time)
 _INT_INFO = {
     "privileged/target_block",
     "privileged/target_button",
@@ -56,13 +57,12 @@ _INT_INFO = {
 }
 
 
-def oracle_layout(sim) -> list[tuple[str, int]]:
+def oracle_layout(num_cubes: int, is_scene: bool) -> list[tuple[str, int]]:
     """(info key, length) of each OGBench info entry the oracles read, in the order of the flat
     ``oracle_info`` vector the env emits (integers are stored as floats and restored by the policy)."""
-    cubes = tuple(f"privileged/block_{i}_{q}" for i in range(sim.num_cubes) for q in ("pos", "yaw"))
-    names = _ORACLE_INFO + cubes + (_SCENE_ORACLE_INFO if sim.is_scene else ())
-    info = sim.ob_info()
-    return [(name, np.atleast_1d(info[name]).size) for name in names]
+    cubes = tuple(f"privileged/block_{i}_{q}" for i in range(num_cubes) for q in ("pos", "yaw"))
+    names = _ORACLE_INFO + cubes + (_SCENE_ORACLE_INFO if is_scene else ())
+    return [(name, 3 if name.endswith(_VECTOR_SUFFIXES) else 1) for name in names]
 
 
 def unpack_oracle_info(vector: np.ndarray, layout: list[tuple[str, int]]) -> dict:
@@ -98,8 +98,7 @@ class PlayEnv(EnvBase):
         self.episode_len = int(episode_len)
         self.seed_ = int(seed)
         self._cursor = 0
-        self.sim.play_reset(episode_rng(self.seed_, self.task_spec.name, 0))
-        self._oracle_layout = oracle_layout(self.sim)
+        self._oracle_layout = oracle_layout(self.sim.num_cubes, self.sim.is_scene)
         self._make_specs()
 
     # ---------------------------------------------------------------------------------------- specs

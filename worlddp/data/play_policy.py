@@ -17,6 +17,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from worlddp.data import keys as dk
 from worlddp.data.play_env import TARGET_TASKS, oracle_layout, unpack_oracle_info
+from worlddp.envs.simulator import make_ogbench_env
 from worlddp.envs.tasks import get_task
 
 ORACLE_KINDS = ("plan", "markov")
@@ -62,10 +63,10 @@ class OraclePlayPolicy(TensorDictModuleBase):
             raise ValueError(f"oracle={oracle!r} is not one of {ORACLE_KINDS}")
         spec = get_task(task)
         self.task, self.seed, self.kind, self.noise = spec.name, int(seed), oracle, float(noise)
-        # The oracles read constants (sampling bounds, control dt, action scaling) off an env instance.
-        sim = spec.make_simulator(image_size=64, look="fast", mode="data_collection")
-        self._oracles = _make_oracles(oracle, sim._env, self.noise, sim.is_scene)
-        self._layout = oracle_layout(sim)
+        # The oracles read only constants (sampling bounds, control dt, action scaling) off an env instance.
+        constants = make_ogbench_env(spec.ogbench_id, mode="data_collection")
+        self._oracles = _make_oracles(oracle, constants, self.noise, spec.is_scene)
+        self._layout = oracle_layout(len([o for o in spec.objects if o.startswith("cube")]), spec.is_scene)
         self.in_keys = [dk.EPISODE, dk.SUBTASK, dk.TARGET_TASK, dk.ORACLE_INFO]
         self.out_keys = [dk.ACTION, dk.RETARGET]
         self._current: dict[int, tuple] = {}  # batch position -> (episode, subtask, oracle, markov noise)

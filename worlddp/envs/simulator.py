@@ -56,6 +56,27 @@ def _load_ogbench_class(entry_point: str):
         raise _backend_error(error) from error
 
 
+def make_ogbench_env(ogbench_id: str, image_size: int = 64, mode: str = "task"):
+    """The raw OGBench env, uncompiled (cheap): the swm look's opaque arm, no termination at the goal.
+
+    The registered class is instantiated directly: gym.make's env checker resets (and so renders) the env
+    before a look could be set."""
+    import gymnasium as gym
+
+    registered = gym.spec(ogbench_id)
+    kwargs = {
+        **registered.kwargs,
+        "width": image_size,
+        "height": image_size,
+        "pixel_transparent_arm": False,
+        "terminate_at_goal": False,
+        "mode": mode,
+    }
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*precision lowered.*")
+        return _load_ogbench_class(registered.entry_point)(**kwargs)
+
+
 def check_image_size(image_size: int, source: str = "image_size") -> int:
     """Validate a square render size and return it as an int."""
     if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)):
@@ -100,26 +121,11 @@ class Simulator:
         light_diffuse: float | None = None,
         mode: str = "task",
     ):
-        import gymnasium as gym
-
         if look not in LOOKS:
             raise ValueError(f"look={look!r} is not one of {LOOKS}")
         self.image_size = check_image_size(image_size)
         self.look = look
-        # Instantiate the registered class directly: gym.make's env checker resets (and so renders) the env
-        # before the look can be set.
-        registered = gym.spec(ogbench_id)
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*precision lowered.*")
-            kwargs = {
-                **registered.kwargs,
-                "width": self.image_size,
-                "height": self.image_size,
-                "pixel_transparent_arm": False,
-                "terminate_at_goal": False,
-                "mode": mode,
-            }
-            self._env = _load_ogbench_class(registered.entry_point)(**kwargs)
+        self._env = make_ogbench_env(ogbench_id, self.image_size, mode)
         self._compile_without_rendering()
         self._style(light_diffuse)
         self._index_entities(entity_bodies)

@@ -55,3 +55,36 @@ def task_sheet(
         draw.rectangle([x, y + 2, x + 10, y + 12], fill=tuple(int(c) for c in ENTITY_PALETTE[i]))
         draw.text((x + 14, y), name, fill="black")
     return sheet
+
+
+def frame_grid(pixels: np.ndarray, labels: np.ndarray, captions: list[str], columns: int = 8, scale: int = 1) -> Image.Image:
+    """Frames (N, 3, H, W) above their entity masks (N, H, W), ``columns`` pairs per row."""
+    count, size = len(pixels), pixels.shape[-1] * scale
+    rows = (count + columns - 1) // columns
+    pad, text_h = 4, 12
+    cell_h = 2 * size + text_h + pad
+    sheet = Image.new("RGB", (columns * (size + pad) + pad, rows * cell_h + pad), "white")
+    draw = ImageDraw.Draw(sheet)
+    for i in range(count):
+        x, y = pad + (i % columns) * (size + pad), pad + (i // columns) * cell_h
+        rgb = pixels[i].transpose(1, 2, 0)
+        for j, panel in enumerate((rgb, overlay_labels(rgb, labels[i], alpha=0.8))):
+            sheet.paste(Image.fromarray(panel).resize((size, size), Image.NEAREST), (x, y + j * size))
+        draw.text((x, y + 2 * size), captions[i], fill="black")
+    return sheet
+
+
+def bar_chart(title: str, names: list[str], values: list[float], width: int = 480) -> Image.Image:
+    """A horizontal bar chart of fractions in [0, 1] (e.g. how often each object is touched)."""
+    bar_h, pad, label_w = 18, 6, 90
+    sheet = Image.new("RGB", (width, (len(names) + 1) * (bar_h + pad) + pad), "white")
+    draw = ImageDraw.Draw(sheet)
+    draw.text((pad, pad), title, fill="black")
+    longest = max(max(values), 1e-9)
+    for i, (name, value) in enumerate(zip(names, values)):
+        y = pad + (i + 1) * (bar_h + pad)
+        length = int((width - label_w - 80) * value / longest)
+        draw.text((pad, y + 3), name, fill="black")
+        draw.rectangle([label_w, y, label_w + length, y + bar_h], fill=tuple(int(c) for c in ENTITY_PALETTE[2 + i]))
+        draw.text((label_w + length + 6, y + 3), f"{100 * value:.1f} %", fill="black")
+    return sheet

@@ -1,0 +1,10 @@
+# python recipes/collect.py task=cube-single episodes=100 out=data/cube-single [workers=2 ...]
+# State-only play data (no rendering); rerun the same command to continue an interrupted run.
+task: cube-single
+episodes: 100        # healthy episodes to store (paper: 10 000 x 200 steps = 2 M frames)
+episode_len: 200     # steps per episode (stable-worldmodel's recipe)
+seed: 0
+oracle: plan         # plan: OGBench "play" oracles (smoothed plan noise); markov: OGBench "noisy" oracles
+noise: 0.1           # plan noise, or the upper end of the per-episode Markov noise level
+workers: 1           # collector worker processes (MultiSyncCollector when > 1)
+out: ???             # the dataset directory
