@@ -18,16 +18,16 @@ from worlddp.envs import keys
 SPLITS = ("train", "val", "all")
 
 
-class _JoinRendition(Transform):
-    """Adds ``pixels`` and ``entity_labels`` of each sampled row from a rendition's memory maps."""
+class _JoinRows(Transform):
+    """Adds the entries of row-aligned columns (a rendition, a feature cache) to each sampled row."""
 
-    def __init__(self, rendition: TensorDictBase):
+    def __init__(self, columns: TensorDictBase):
         super().__init__()
-        self.rendition = rendition
+        self.columns = columns
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         rows = tensordict.get(dk.ROW).squeeze(-1)
-        tensordict.update(self.rendition[rows.reshape(-1)].reshape(rows.shape))
+        tensordict.update(self.columns[rows.reshape(-1)].reshape(rows.shape))
         return tensordict
 
 
@@ -100,6 +100,12 @@ class PlayData:
         self.storage.loads(self.root / STATES)  # zero-copy memory maps
         self._columns = TensorDict.load_memmap(self.root / STATES)
         self.rendition = None if rendition is None else self._open_rendition(rendition)
+        self.rendition_name = None if rendition is None else (rendition if isinstance(rendition, str) else rendition_name(*rendition))
+        self._joined = [] if self.rendition is None else [self.rendition]
+
+    def join(self, columns: TensorDictBase) -> None:
+        """Add row-aligned columns (e.g. ``open_features(...)``) to the samples of buffers made from now on."""
+        self._joined.append(columns)
 
     def _open_rendition(self, rendition) -> TensorDictBase:
         name = rendition if isinstance(rendition, str) else rendition_name(*rendition)
@@ -119,6 +125,13 @@ class PlayData:
             )
         return TensorDict.load_memmap(directory)
 
+    def gather(self, rows: torch.Tensor) -> TensorDictBase:
+        """The stored and joined entries of the given rows, read into memory."""
+        out = self.storage[rows]
+        for columns in self._joined:
+            out.update(columns[rows])
+        return out
+
     def __len__(self) -> int:
         return len(self.episode_ids) * self.episode_len
 
@@ -136,8 +149,8 @@ class PlayData:
         # per-row metadata cannot follow: those buffers are plain ReplayBuffers over the same storage.
         kind = ReplayBuffer if transforms else TensorDictReplayBuffer
         buffer = kind(storage=self.storage, sampler=sampler, batch_size=batch_size)
-        if self.rendition is not None:
-            buffer.append_transform(_JoinRendition(self.rendition))
+        for columns in self._joined:
+            buffer.append_transform(_JoinRows(columns))
         for transform in transforms:
             buffer.append_transform(transform)
         return buffer

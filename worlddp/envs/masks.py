@@ -14,15 +14,10 @@ def labels_to_masks(labels: torch.Tensor, num_entities: int) -> torch.Tensor:
     return labels.unsqueeze(-3) == ids
 
 
-def masks_to_patches(
-    masks: torch.Tensor, patch_size: int, threshold: float = PATCH_COVERAGE_THRESHOLD
-) -> torch.Tensor:
-    """Downsample (..., E, H, W) entity masks to (..., E, P) patch masks by the paper's rule.
+def patch_coverage(masks: torch.Tensor, patch_size: int) -> torch.Tensor:
+    """(..., E, H, W) entity masks -> (..., E, P) fraction of each patch that each entity covers.
 
-    A patch belongs to an entity when that entity covers more than ``threshold`` (15 %) of its area, so
-    a patch may belong to several entities (a cube on the floor: cube and background). Patches are
-    numbered row-major, P = (H / patch_size) * (W / patch_size).
-    """
+    Patches are numbered row-major, P = (H / patch_size) * (W / patch_size)."""
     *lead, num_entities, height, width = masks.shape
     if height % patch_size or width % patch_size:
         raise ValueError(
@@ -31,4 +26,15 @@ def masks_to_patches(
         )
     flat = masks.reshape(-1, num_entities, height, width).float()
     coverage = F.avg_pool2d(flat, kernel_size=patch_size, stride=patch_size)  # (B, E, H/p, W/p)
-    return (coverage > threshold).reshape(*lead, num_entities, -1)
+    return coverage.reshape(*lead, num_entities, -1)
+
+
+def masks_to_patches(
+    masks: torch.Tensor, patch_size: int, threshold: float = PATCH_COVERAGE_THRESHOLD
+) -> torch.Tensor:
+    """Downsample (..., E, H, W) entity masks to (..., E, P) patch masks by the paper's rule.
+
+    A patch belongs to an entity when that entity covers more than ``threshold`` (15 %) of its area, so
+    a patch may belong to several entities (a cube on the floor: cube and background).
+    """
+    return patch_coverage(masks, patch_size) > threshold

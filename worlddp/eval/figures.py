@@ -88,3 +88,26 @@ def bar_chart(title: str, names: list[str], values: list[float], width: int = 48
         draw.rectangle([label_w, y, label_w + length, y + bar_h], fill=tuple(int(c) for c in ENTITY_PALETTE[2 + i]))
         draw.text((label_w + length + 6, y + 3), f"{100 * value:.1f} %", fill="black")
     return sheet
+
+
+def mask_comparison(pixels: np.ndarray, predicted: np.ndarray, truth: np.ndarray, entities: tuple[str, ...], scale: int = 3) -> Image.Image:
+    """Rows of (image | predicted masks | ground truth) for (N, 3, H, W) frames and (N, h, w) label maps
+    at patch resolution (upsampled to the image)."""
+    count, size = len(pixels), pixels.shape[-1] * scale
+    pad, text_h = 4, 14
+    sheet = Image.new("RGB", (3 * (size + pad) + pad, text_h + count * (size + pad) + pad + text_h), "white")
+    draw = ImageDraw.Draw(sheet)
+    for j, title in enumerate(("image", "predicted masks", "ground truth")):
+        draw.text((pad + j * (size + pad), 1), title, fill="black")
+    for i in range(count):
+        y = text_h + i * (size + pad)
+        rgb = pixels[i].transpose(1, 2, 0)
+        panels = [rgb]
+        for labels in (predicted[i], truth[i]):
+            full = np.kron(labels, np.ones((rgb.shape[0] // labels.shape[0], rgb.shape[1] // labels.shape[1]), dtype=labels.dtype))
+            panels.append(overlay_labels(rgb, full, alpha=0.7))
+        for j, panel in enumerate(panels):
+            sheet.paste(Image.fromarray(panel).resize((size, size), Image.NEAREST), (pad + j * (size + pad), y))
+    legend = ", ".join(f"{name}" for name in entities)
+    draw.text((pad, sheet.height - text_h), f"entities (colours as in show_task): {legend}", fill="black")
+    return sheet

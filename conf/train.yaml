@@ -1,0 +1,31 @@
+# python recipes/train.py stage=oce data=DIR [oce=cube-single backbone=pixels ...] [hydra.run.dir=RUN resume=true]
+defaults:
+  - backbone: pixels
+  - oce: cube-single
+  - _self_
+
+stage: oce            # oce (dynamics, contact and policy arrive with their issues)
+data: ???             # a play dataset directory
+rendition: 64px-fast  # which rendition's features to train on
+batch_size: 32        # paper: 64
+resume: false         # continue the run in hydra.run.dir from its last.pt
+
+train:
+  steps: 2000
+  lr: 1.0e-3          # one-cycle cosine, 1e-3 -> 1e-6 (paper)
+  final_lr: 1.0e-6
+  weight_decay: 0.0
+  warmup_fraction: 0.1
+  grad_clip: 1.0
+  ckpt_every: 250
+  log_every: 10
+  eval_every: 250
+  seed: 0
+
+loss:
+  tversky_weight: 1.0   # the paper's lambda_oce
+  ce_weight: 1.0        # not in the paper: keeps the background slot from collapsing (0 = paper's loss)
+
+logger:
+  backend: csv          # csv | wandb | none
+  mode: offline         # wandb mode; online only when asked

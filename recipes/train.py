@@ -1,0 +1,34 @@
+"""Train one stage of WorldDP on the shared trainer.
+
+    python recipes/train.py stage=oce data=data/cube-single rendition=64px-fast backbone=pixels
+    python recipes/train.py stage=oce data=... hydra.run.dir=RUN resume=true   # continue RUN bit-for-bit
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from worlddp.train.oce_stage import train_oce
+
+STAGES = {"oce": train_oce}
+
+
+@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    if cfg.stage not in STAGES:
+        raise ValueError(f"stage={cfg.stage!r} is not available yet; stages: {', '.join(STAGES)}")
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)  # saturated masks otherwise slow the CPU down ~5x
+    metrics = STAGES[cfg.stage](cfg, Path(HydraConfig.get().runtime.output_dir))
+    print({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()})
+    return metrics
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,94 @@
+"""Feature cache: the frozen backbone's patch features of every frame of a rendition, computed once.
+
+``DIR/features/<rendition>-<backbone>-<checksum>/`` holds a LazyMemmapStorage of ``features`` (P, d)
+float16, row-aligned with the states, and ``features.json`` naming the rendition, the backbone and its
+weights checksum. Consumers open it through ``open_features``, which refuses a cache made from another
+rendition or backbone.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tqdm import tqdm
+
+from worlddp.data.dataset import PlayData
+from worlddp.data.storage import CARD, SlotStore, check_same_config, load_card, read_json, write_json_atomic
+from worlddp.envs import keys
+from worlddp.modules.backbones import FEATURES
+
+FEATURE_DIR = "features"
+FEATURE_CARD = "features.json"
+
+
+class FeatureCacheMismatch(ValueError):
+    """A feature cache made from another rendition or backbone than the one asked for."""
+
+
+def cache_identity(rendition: str, backbone) -> dict:
+    return {
+        "rendition": rendition,
+        "backbone": backbone.backbone_name,
+        "patch_size": backbone.patch_size,
+        "feature_dim": backbone.feature_dim,
+        "checksum": backbone.checksum,
+    }
+
+
+def cache_name(identity: dict) -> str:
+    return f"{identity['rendition']}-{identity['backbone']}{identity['patch_size']}-{identity['checksum']}"
+
+
+def cache_features(root: str | Path, rendition: str, backbone, batch_size: int = 200, progress: bool = True) -> Path:
+    """Compute (or finish computing) the features of every stored frame; returns the cache directory."""
+    root = Path(root)
+    data = PlayData(root, rendition=rendition)
+    identity = cache_identity(rendition, backbone)
+    directory = root / FEATURE_DIR / cache_name(identity)
+    fcard_path = directory / FEATURE_CARD
+    if fcard_path.exists():
+        fcard = read_json(fcard_path)
+        check_same_config(fcard["source"], identity, directory)
+    else:
+        directory.mkdir(parents=True, exist_ok=True)
+        fcard = {"source": identity, "done_slots": []}
+        write_json_atomic(fcard_path, fcard)
+    length, slots = data.episode_len, len(data.episode_ids)
+    store = SlotStore(directory, data.card["collection"]["episodes"], length, len(fcard["done_slots"]))
+    pending = sorted(set(range(slots)) - set(fcard["done_slots"]))
+    for slot in tqdm(pending, desc=f"features {cache_name(identity)}", unit="ep", disable=not progress):
+        pixels = data.rendition[keys.PIXELS][slot * length : (slot + 1) * length]
+        with torch.no_grad():
+            out = torch.cat([backbone.module(pixels[i : i + batch_size]) for i in range(0, length, batch_size)])
+        store.write(slot, TensorDict({FEATURES: out.half()}, batch_size=[length]))
+        fcard["done_slots"].append(slot)
+        write_json_atomic(fcard_path, fcard)
+    card = load_card(root)
+    card.setdefault("features", {})[cache_name(identity)] = {**identity, "episodes": len(fcard["done_slots"])}
+    write_json_atomic(root / CARD, card)
+    return directory
+
+
+def open_features(root: str | Path, rendition: str, backbone) -> TensorDictBase:
+    """The memory-mapped feature cache of (rendition, backbone) over every stored frame, or an error."""
+    root = Path(root)
+    identity = cache_identity(rendition, backbone)
+    directory = root / FEATURE_DIR / cache_name(identity)
+    available = sorted(p.name for p in (root / FEATURE_DIR).glob("*")) if (root / FEATURE_DIR).exists() else []
+    if not (directory / FEATURE_CARD).exists():
+        raise FeatureCacheMismatch(
+            f"{root} has no feature cache for rendition {rendition} and backbone {identity['backbone']} "
+            f"(patch {identity['patch_size']}, weights {identity['checksum']}); caches there: {available or 'none'}. "
+            f"Make it with `python recipes/cache_features.py data={root} rendition={rendition} backbone=...`"
+        )
+    fcard = read_json(directory / FEATURE_CARD)
+    check_same_config(fcard["source"], identity, directory)
+    stored = len(load_card(root)["episode_ids"])
+    if len(fcard["done_slots"]) < stored:
+        raise FeatureCacheMismatch(
+            f"the feature cache {directory} covers {len(fcard['done_slots'])} of {stored} episodes; "
+            "run recipes/cache_features.py again to finish it"
+        )
+    return TensorDict.load_memmap(directory)

@@ -1,0 +1,171 @@
+"""``Trainer``: the training loop every stage uses.
+
+AdamW with a one-cycle cosine schedule, gradient clipping, a checkpoint every ``ckpt_every`` steps
+(model, optimiser, schedule, step and every random generator the loop draws from), and ``resume=True``
+continuing bit-for-bit from the last checkpoint. Scalars go to a TorchRL logger (CSV, or wandb offline
+unless asked otherwise) and to a progress bar.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import torch
+import torch.nn as nn
+from tensordict import TensorDictBase
+from tqdm import tqdm
+
+CHECKPOINT = "last.pt"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """``lr`` is the one-cycle peak, reached after ``warmup_fraction`` of the steps, annealed by cosine
+    to ``final_lr``; the cycle starts at ``lr / 25``."""
+
+    steps: int = 1000
+    lr: float = 1e-3
+    final_lr: float = 1e-6
+    weight_decay: float = 0.0
+    betas: tuple[float, float] = (0.9, 0.999)
+    warmup_fraction: float = 0.1
+    grad_clip: float = 1.0
+    ckpt_every: int = 500
+    log_every: int = 10
+    eval_every: int = 0  # 0: only at the end
+    seed: int = 0
+
+
+def make_logger(backend: str, out_dir: Path, experiment: str, mode: str = "offline"):
+    """A TorchRL logger writing into ``out_dir``: ``csv``, ``wandb`` (``mode`` offline by default) or none."""
+    if backend in ("", "none", None):
+        return None
+    from torchrl.record.loggers import get_logger
+
+    kwargs = {}
+    if backend == "wandb":
+        os.environ.setdefault("WANDB_MODE", mode)
+        kwargs["wandb_kwargs"] = {"mode": mode, "project": "worlddp", "dir": str(out_dir)}
+    return get_logger(backend, logger_name=str(out_dir), experiment_name=experiment, **kwargs)
+
+
+class Trainer:
+    """Trains ``model`` on batches from ``sample()`` with ``loss_fn(model, batch) -> {"loss": ..., ...}``.
+
+    Args:
+        model: the module to train (its parameters with ``requires_grad``).
+        loss_fn: returns a dict with the differentiable ``loss`` and any detached scalars to log.
+        sample: returns the next batch; ``generator`` is the torch generator it must draw from.
+        generator: the sampling generator (saved in checkpoints so that resumed runs see the same batches).
+        out_dir: where ``last.pt`` and the logs go.
+        evaluate: optional ``evaluate(step) -> dict`` of scalars, every ``eval_every`` steps and at the end.
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        loss_fn: Callable[[nn.Module, TensorDictBase], dict],
+        sample: Callable[[], TensorDictBase],
+        generator: torch.Generator,
+        cfg: TrainConfig,
+        out_dir: str | Path,
+        logger=None,
+        evaluate: Callable[[int], dict] | None = None,
+    ):
+        self.model, self.loss_fn, self.sample, self.generator = model, loss_fn, sample, generator
+        self.cfg, self.out_dir, self.logger, self.evaluate = cfg, Path(out_dir), logger, evaluate
+        params = [p for p in model.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.AdamW(params, lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
+        self.scheduler = torch.optim.lr_scheduler.OneCycleLR(
+            self.optimizer,
+            max_lr=cfg.lr,
+            total_steps=cfg.steps,
+            pct_start=cfg.warmup_fraction,
+            anneal_strategy="cos",
+            div_factor=25.0,
+            final_div_factor=cfg.lr / 25.0 / cfg.final_lr,
+        )
+        self.step = 0
+
+    # --------------------------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "step": self.step,
+            "generator": self.generator.get_state(),
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def save(self) -> Path:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = self.out_dir / CHECKPOINT
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)  # a kill mid-save leaves the previous checkpoint
+        return path
+
+    def load(self, path: str | Path) -> None:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.step = state["step"]
+        self.generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
+
+    # ------------------------------------------------------------------------------------------ loop
+    def _log(self, scalars: dict) -> None:
+        if self.logger is not None:
+            for name, value in scalars.items():
+                self.logger.log_scalar(name, float(value), step=self.step)
+
+    def fit(self, resume: bool = False, progress: bool = True) -> dict:
+        """Train to ``cfg.steps``; with ``resume`` continue from ``out_dir/last.pt`` when it exists."""
+        checkpoint = self.out_dir / CHECKPOINT
+        if resume and checkpoint.exists():
+            self.load(checkpoint)
+        elif checkpoint.exists():
+            raise FileExistsError(
+                f"{checkpoint} exists: pass resume=true to continue that run, or choose another hydra.run.dir"
+            )
+        else:
+            torch.manual_seed(self.cfg.seed)
+        self.model.train()
+        metrics: dict = {}
+        bar = tqdm(total=self.cfg.steps, initial=self.step, desc="train", disable=not progress)
+        while self.step < self.cfg.steps:
+            batch = self.sample()
+            terms = self.loss_fn(self.model, batch)
+            self.optimizer.zero_grad(set_to_none=True)
+            terms["loss"].backward()
+            if self.cfg.grad_clip:
+                nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
+            self.optimizer.step()
+            self.scheduler.step()
+            self.step += 1
+            bar.update(1)
+            if self.step % self.cfg.log_every == 0 or self.step == self.cfg.steps:
+                scalars = {k: float(v.detach()) for k, v in terms.items()} | {"lr": self.scheduler.get_last_lr()[0]}
+                self._log({f"train/{k}": v for k, v in scalars.items()})
+                bar.set_postfix(loss=f"{scalars['loss']:.4f}")
+            if self.evaluate and self.cfg.eval_every and self.step % self.cfg.eval_every == 0 and self.step < self.cfg.steps:
+                self._log({f"val/{k}": v for k, v in self._evaluate().items()})
+            if self.step % self.cfg.ckpt_every == 0 or self.step == self.cfg.steps:
+                self.save()
+        bar.close()
+        if self.evaluate:
+            metrics = self._evaluate()
+            self._log({f"val/{k}": v for k, v in metrics.items()})
+        return metrics
+
+    def _evaluate(self) -> dict:
+        self.model.eval()
+        with torch.no_grad():
+            out = self.evaluate(self.step)
+        self.model.train()
+        return out
