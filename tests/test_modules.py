@@ -185,7 +185,7 @@ def test_train_recipe_runs_the_oce_stage_and_writes_metrics_and_masks(tmp_path):
     assert cached.returncode == 0, cached.stderr[-2000:]
     trained = run(
         "recipes/train.py", "stage=oce", f"data={root}", "rendition=32px-fast", "batch_size=4", "train.steps=6",
-        "train.ckpt_every=3", "train.eval_every=3", "oce.decoder_hidden=32", f"hydra.run.dir={tmp_path / 'run'}",
+        "train.ckpt_every=3", "train.eval_every=3", "train.log_every=1", "oce.decoder_hidden=32", f"hydra.run.dir={tmp_path / 'run'}",
     )
     assert trained.returncode == 0, trained.stderr[-2000:]
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
