@@ -195,3 +195,9 @@ def test_train_recipe_runs_the_oce_stage_and_writes_metrics_and_masks(tmp_path):
     scalars = tmp_path / "run" / "oce" / "scalars"
     assert (scalars / "train" / "loss.csv").read_text().count("\n") >= 6, "the CSV logger got every step"
     assert (scalars / "val" / "miou.csv").exists()
+    encoded = run("recipes/encode.py", f"data={root}", f"run={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'enc'}")
+    assert encoded.returncode == 0, encoded.stderr[-2000:]
+    from worlddp.data.slots import SLOT_DIR, open_slots
+
+    (name,) = [p.name for p in (root / SLOT_DIR).iterdir()]
+    assert open_slots(root, name)["slots"].shape == (24, 3, 64)

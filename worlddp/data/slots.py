@@ -1,0 +1,84 @@
+"""Slot cache: the trained OCE's slots of every frame, so later stages train on (N, d) states.
+
+``DIR/slots/<run name>-<checkpoint checksum>/`` holds a LazyMemmapStorage of ``slots`` (N, d) float32,
+row-aligned with the states, and ``slots.json`` naming the OCE run, its checkpoint checksum, the
+rendition and the feature cache it read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict, TensorDictBase
+from tqdm import tqdm
+
+from worlddp.data.dataset import PlayData
+from worlddp.data.features import cache_identity, cache_name, open_features
+from worlddp.data.storage import SlotStore, check_same_config, read_json, write_json_atomic
+from worlddp.envs import get_task
+from worlddp.modules.backbones import FEATURES, make_backbone
+from worlddp.modules.oce import SLOTS
+from worlddp.train.oce_stage import build_oce
+from worlddp.train.trainer import CHECKPOINT
+
+SLOT_DIR = "slots"
+SLOT_CARD = "slots.json"
+
+
+def load_oce_run(run: str | Path):
+    """(config, OCE with the run's last checkpoint, backbone, checkpoint checksum) of a ``stage=oce`` run."""
+    run = Path(run)
+    config_path, checkpoint = run / ".hydra" / "config.yaml", run / CHECKPOINT
+    for path in (config_path, checkpoint):
+        if not path.exists():
+            raise FileNotFoundError(f"{run} is not a finished stage=oce run (no {path.relative_to(run)})")
+    cfg = OmegaConf.load(config_path)
+    if cfg.stage != "oce":
+        raise ValueError(f"{run} is a stage={cfg.stage} run; encode needs a stage=oce run")
+    data = PlayData(cfg.data, rendition=cfg.rendition)
+    backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
+    grid = data.rendition["pixels"].shape[-1] // backbone.patch_size
+    model = build_oce(cfg, get_task(data.task).entities, backbone.feature_dim, grid * grid)
+    model.load_state_dict(torch.load(checkpoint, map_location="cpu", weights_only=False)["model"])
+    checksum = hashlib.sha256(checkpoint.read_bytes()).hexdigest()[:16]
+    return cfg, model.eval(), backbone, checksum
+
+
+def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progress: bool = True) -> Path:
+    """Write the slots of every stored frame of ``root`` with the OCE of ``run``; returns the cache dir."""
+    root, run = Path(root), Path(run)
+    cfg, model, backbone, checksum = load_oce_run(run)
+    data = PlayData(root, rendition=cfg.rendition)
+    features = open_features(root, data.rendition_name, backbone)
+    identity = {"run": str(run.resolve()), "checkpoint": checksum, "features": cache_name(cache_identity(data.rendition_name, backbone))}
+    directory = root / SLOT_DIR / f"{run.name}-{checksum}"
+    card_path = directory / SLOT_CARD
+    if card_path.exists():
+        scard = read_json(card_path)
+        check_same_config(scard["source"], identity, directory)
+    else:
+        directory.mkdir(parents=True, exist_ok=True)
+        scard = {"source": identity, "done_slots": [], "slot_dim": model.cfg.slot_dim, "num_slots": model.cfg.num_slots}
+        write_json_atomic(card_path, scard)
+    length = data.episode_len
+    store = SlotStore(directory, data.card["collection"]["episodes"], length, len(scard["done_slots"]))
+    pending = sorted(set(range(len(data.episode_ids))) - set(scard["done_slots"]))
+    for slot in tqdm(pending, desc=f"encode {directory.name}", unit="ep", disable=not progress):
+        rows = features[FEATURES][slot * length : (slot + 1) * length]
+        with torch.no_grad():
+            out = torch.cat([model(rows[i : i + batch_size])[0] for i in range(0, length, batch_size)])
+        store.write(slot, TensorDict({SLOTS: out}, batch_size=[length]))
+        scard["done_slots"].append(slot)
+        write_json_atomic(card_path, scard)
+    return directory
+
+
+def open_slots(root: str | Path, name: str) -> TensorDictBase:
+    """The memory-mapped slot cache ``name`` of ``root`` (complete), or an error saying how to make it."""
+    directory = Path(root) / SLOT_DIR / name
+    if not (directory / SLOT_CARD).exists():
+        raise FileNotFoundError(f"{root} has no slot cache {name!r}; make one with `python recipes/encode.py data={root} run=RUN`")
+    return TensorDict.load_memmap(directory)
