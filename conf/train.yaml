@@ -9,6 +9,7 @@ data: ???             # a play dataset directory
 rendition: 64px-fast  # which rendition's features to train on
 batch_size: 32        # paper: 64
 resume: false         # continue the run in hydra.run.dir from its last.pt
+threads: 1            # torch threads; 2 on an otherwise idle 2-core machine (big matmuls), 1 beside workers
 
 train:
   steps: 2000

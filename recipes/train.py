@@ -23,7 +23,7 @@ STAGES = {"oce": train_oce}
 def main(cfg: DictConfig) -> dict:
     if cfg.stage not in STAGES:
         raise ValueError(f"stage={cfg.stage!r} is not available yet; stages: {', '.join(STAGES)}")
-    torch.set_num_threads(1)
+    torch.set_num_threads(cfg.threads)
     torch.set_flush_denormal(True)  # saturated masks otherwise slow the CPU down ~5x
     metrics = STAGES[cfg.stage](cfg, Path(HydraConfig.get().runtime.output_dir))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()})
