@@ -15,7 +15,7 @@ from worlddp.data.render import render
 @hydra.main(config_path="../conf", config_name="render", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     rendition = render(cfg.data, image_size=cfg.image_size, look=cfg.look, workers=cfg.workers)
-    print(f"{cfg.data}: {len(rendition['rendered_slots'])} episodes rendered at {cfg.image_size} px, {cfg.look} look")
+    print(f"{cfg.data}: {len(rendition['done_slots'])} episodes rendered at {cfg.image_size} px, {cfg.look} look")
     return rendition
 
 

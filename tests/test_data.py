@@ -131,7 +131,7 @@ def listed(card: Path) -> int:
         data = json.loads(card.read_text())
     except (json.JSONDecodeError, FileNotFoundError):
         return 0
-    return len(data.get("episode_ids", data.get("rendered_slots", [])))
+    return len(data.get("episode_ids", data.get("done_slots", [])))
 
 
 def run_until_killed(command: list[str], card: Path, min_episodes: int, timeout: float = 120) -> None:
@@ -179,7 +179,7 @@ def test_sigkill_of_the_render_pass_then_rerun_completes_it_identically(tmp_path
     ours = TensorDict.load_memmap(root / "renditions" / "64px-fast")
     theirs = TensorDict.load_memmap(tiny / "renditions" / "64px-fast")
     assert torch.equal(ours[keys.PIXELS][:60], theirs[keys.PIXELS][:60])
-    assert sorted(json.loads(rendition_card.read_text())["rendered_slots"]) == [0, 1, 2]
+    assert sorted(json.loads(rendition_card.read_text())["done_slots"]) == [0, 1, 2]
 
 
 def test_dynamics_windows_stay_in_one_episode_with_increasing_times_and_exact_chunks(tiny):

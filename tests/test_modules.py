@@ -201,3 +201,15 @@ def test_train_recipe_runs_the_oce_stage_and_writes_metrics_and_masks(tmp_path):
 
     (name,) = [p.name for p in (root / SLOT_DIR).iterdir()]
     assert open_slots(root, name)["slots"].shape == (24, 3, 64)
+
+
+def test_patch_labels_follow_the_fifteen_percent_rule():
+    from worlddp.modules.oce import patch_targets
+
+    labels = torch.ones(1, 4, 8, dtype=torch.long)  # background, two 4x4 patches
+    labels[0, :2, :2] = 2  # the cube covers 4 / 16 = 25 % of patch 0
+    labels[0, :, 4:] = 0  # the robot covers all of patch 1 ...
+    labels[0, 0, 4] = 2  # ... but for a cube pixel (6 %)
+    masks, patch_labels = patch_targets(labels, 3, 4)
+    assert patch_labels.tolist() == [[2, 0]], "an object over 15 % wins the patch; under 15 % it does not"
+    assert masks[0, :, 0].tolist() == [False, True, True] and masks[0, :, 1].tolist() == [True, False, False]

@@ -116,7 +116,7 @@ class PlayData:
                 f"{self.root} has no rendition {name!r} (it has {known or 'none'}); make it with "
                 f"`python recipes/render.py data={self.root} image_size=... look=...`"
             )
-        done = set(read_json(directory / RENDITION_CARD)["rendered_slots"])
+        done = set(read_json(directory / RENDITION_CARD)["done_slots"])
         missing = sorted(set(range(len(self.episode_ids))) - done)
         if missing:
             raise ValueError(

@@ -15,7 +15,7 @@ from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.storage import CARD, SlotStore, check_same_config, load_card, read_json, write_json_atomic
+from worlddp.data.storage import CARD, DerivedColumns, check_same_config, load_card, read_json, write_json_atomic
 from worlddp.envs import keys
 from worlddp.modules.backbones import FEATURES
 
@@ -47,26 +47,15 @@ def cache_features(root: str | Path, rendition: str, backbone, batch_size: int =
     data = PlayData(root, rendition=rendition)
     identity = cache_identity(rendition, backbone)
     directory = root / FEATURE_DIR / cache_name(identity)
-    fcard_path = directory / FEATURE_CARD
-    if fcard_path.exists():
-        fcard = read_json(fcard_path)
-        check_same_config(fcard["source"], identity, directory)
-    else:
-        directory.mkdir(parents=True, exist_ok=True)
-        fcard = {"source": identity, "done_slots": []}
-        write_json_atomic(fcard_path, fcard)
-    length, slots = data.episode_len, len(data.episode_ids)
-    store = SlotStore(directory, data.card["collection"]["episodes"], length, len(fcard["done_slots"]))
-    pending = sorted(set(range(slots)) - set(fcard["done_slots"]))
-    for slot in tqdm(pending, desc=f"features {cache_name(identity)}", unit="ep", disable=not progress):
+    length = data.episode_len
+    cache = DerivedColumns(directory, FEATURE_CARD, identity, data.card["collection"]["episodes"], length)
+    for slot in tqdm(cache.pending(len(data.episode_ids)), desc=f"features {directory.name}", unit="ep", disable=not progress):
         pixels = data.rendition[keys.PIXELS][slot * length : (slot + 1) * length]
         with torch.no_grad():
             out = torch.cat([backbone.module(pixels[i : i + batch_size]) for i in range(0, length, batch_size)])
-        store.write(slot, TensorDict({FEATURES: out.half()}, batch_size=[length]))
-        fcard["done_slots"].append(slot)
-        write_json_atomic(fcard_path, fcard)
+        cache.commit(slot, TensorDict({FEATURES: out.half()}, batch_size=[length]))
     card = load_card(root)
-    card.setdefault("features", {})[cache_name(identity)] = {**identity, "episodes": len(fcard["done_slots"])}
+    card.setdefault("features", {})[cache_name(identity)] = {**identity, "episodes": len(cache.card["done_slots"])}
     write_json_atomic(root / CARD, card)
     return directory
 

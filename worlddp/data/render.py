@@ -16,18 +16,7 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from worlddp.data import keys as dk
-from worlddp.data.storage import (
-    CARD,
-    RENDITION_CARD,
-    RENDITIONS,
-    STATES,
-    SlotStore,
-    check_same_config,
-    load_card,
-    package_versions,
-    read_json,
-    write_json_atomic,
-)
+from worlddp.data.storage import CARD, RENDITION_CARD, RENDITIONS, STATES, DerivedColumns, load_card, write_json_atomic
 from worlddp.envs import keys
 from worlddp.envs.simulator import LOOKS, Simulator, check_image_size
 from worlddp.envs.state import SimState
@@ -71,20 +60,11 @@ def render(root: str | Path, image_size: int = 224, look: str = "faithful", work
     name = rendition_name(image_size, look)
     directory = root / RENDITIONS / name
     identity = {"task": card["task"], "collection": card["collection"], "created": card["created"], "image_size": image_size, "look": look}
-    rcard_path = directory / RENDITION_CARD
-    if rcard_path.exists():
-        rcard = read_json(rcard_path)
-        check_same_config(rcard["source"], identity, directory)
-    else:
-        directory.mkdir(parents=True, exist_ok=True)
-        rcard = {"source": identity, "rendered_slots": [], "versions": package_versions()}
-        write_json_atomic(rcard_path, rcard)
-
     length = card["collection"]["episode_len"]
+    rendition = DerivedColumns(directory, RENDITION_CARD, identity, card["collection"]["episodes"], length)
     stored = len(card["episode_ids"])
-    pending = sorted(set(range(stored)) - set(rcard["rendered_slots"]))
+    pending = rendition.pending(stored)
     states = TensorDict.load_memmap(root / STATES)
-    store = SlotStore(directory, card["collection"]["episodes"], length, len(rcard["rendered_slots"]))
     is_scene = get_task(card["task"]).is_scene
 
     def jobs():
@@ -106,15 +86,13 @@ def render(root: str | Path, image_size: int = 224, look: str = "faithful", work
             rows = TensorDict(
                 {keys.PIXELS: torch.from_numpy(pixels), dk.ENTITY_LABELS: torch.from_numpy(labels)}, batch_size=[length]
             )
-            store.write(slot, rows)
-            rcard["rendered_slots"].append(slot)
-            write_json_atomic(rcard_path, rcard)
+            rendition.commit(slot, rows)
             bar.update(1)
     finally:
         if pool is not None:
             pool.terminate()
         bar.close()
     card = load_card(root)
-    card["renditions"][name] = {"image_size": image_size, "look": look, "episodes": len(rcard["rendered_slots"])}
+    card["renditions"][name] = {"image_size": image_size, "look": look, "episodes": len(rendition.card["done_slots"])}
     write_json_atomic(root / CARD, card)
-    return rcard
+    return rendition.card

@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.features import cache_identity, cache_name, open_features
-from worlddp.data.storage import SlotStore, check_same_config, read_json, write_json_atomic
+from worlddp.data.storage import DerivedColumns
 from worlddp.envs import get_task
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import SLOTS
@@ -55,24 +55,16 @@ def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progr
     features = open_features(root, data.rendition_name, backbone)
     identity = {"run": str(run.resolve()), "checkpoint": checksum, "features": cache_name(cache_identity(data.rendition_name, backbone))}
     directory = root / SLOT_DIR / f"{run.name}-{checksum}"
-    card_path = directory / SLOT_CARD
-    if card_path.exists():
-        scard = read_json(card_path)
-        check_same_config(scard["source"], identity, directory)
-    else:
-        directory.mkdir(parents=True, exist_ok=True)
-        scard = {"source": identity, "done_slots": [], "slot_dim": model.cfg.slot_dim, "num_slots": model.cfg.num_slots}
-        write_json_atomic(card_path, scard)
     length = data.episode_len
-    store = SlotStore(directory, data.card["collection"]["episodes"], length, len(scard["done_slots"]))
-    pending = sorted(set(range(len(data.episode_ids))) - set(scard["done_slots"]))
-    for slot in tqdm(pending, desc=f"encode {directory.name}", unit="ep", disable=not progress):
+    cache = DerivedColumns(
+        directory, SLOT_CARD, identity, data.card["collection"]["episodes"], length,
+        num_slots=model.cfg.num_slots, slot_dim=model.cfg.slot_dim,
+    )
+    for slot in tqdm(cache.pending(len(data.episode_ids)), desc=f"encode {directory.name}", unit="ep", disable=not progress):
         rows = features[FEATURES][slot * length : (slot + 1) * length]
         with torch.no_grad():
             out = torch.cat([model(rows[i : i + batch_size])[0] for i in range(0, length, batch_size)])
-        store.write(slot, TensorDict({SLOTS: out}, batch_size=[length]))
-        scard["done_slots"].append(slot)
-        write_json_atomic(card_path, scard)
+        cache.commit(slot, TensorDict({SLOTS: out}, batch_size=[length]))
     return directory
 
 

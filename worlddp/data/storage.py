@@ -144,3 +144,31 @@ def update_counts(card: dict) -> None:
         "rejected_episodes": len(card["rejected_ids"]),
         "complete": len(ids) == card["collection"]["episodes"],
     }
+
+
+class DerivedColumns:
+    """Columns derived row by row from the stored states (a rendition, a feature cache, a slot cache),
+    in their own directory with a card ``card_name`` recording what they were made from (``identity``)
+    and which episode slots are done. Opening one made from something else raises ``DatasetMismatch``;
+    ``commit`` writes a slot's rows, then lists it in the atomically replaced card.
+    """
+
+    def __init__(self, directory: Path, card_name: str, identity: dict, num_slots: int, slot_len: int, **extra):
+        self.directory, self.card_path = Path(directory), Path(directory) / card_name
+        if self.card_path.exists():
+            self.card = read_json(self.card_path)
+            check_same_config(self.card["source"], identity, self.directory)
+        else:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            self.card = {"source": identity, "done_slots": [], "versions": package_versions(), **extra}
+            write_json_atomic(self.card_path, self.card)
+        self.store = SlotStore(self.directory, num_slots, slot_len, len(self.card["done_slots"]))
+
+    def pending(self, stored_slots: int) -> list[int]:
+        """Slots of the first ``stored_slots`` not derived yet."""
+        return sorted(set(range(stored_slots)) - set(self.card["done_slots"]))
+
+    def commit(self, slot: int, rows: TensorDictBase) -> None:
+        self.store.write(slot, rows)
+        self.card["done_slots"].append(slot)
+        write_json_atomic(self.card_path, self.card)

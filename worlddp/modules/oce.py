@@ -150,7 +150,7 @@ def tversky_loss(
 @dataclass(frozen=True)
 class OCELossConfig:
     """``tversky_weight`` is the paper's lambda_oce (1). ``ce_weight`` adds a cross-entropy between the
-    masks and each patch's majority entity: not in the paper, but without it the background slot's mask
+    masks and each patch's label (``patch_targets``): not in the paper, but without it the background slot's mask
     collapses within ~50 steps on CPU-scale data (see notes/models.md); 0 gives the paper's loss."""
 
     tversky_weight: float = 1.0
@@ -165,7 +165,7 @@ def oce_loss(
     patch_labels: torch.Tensor,
     cfg: OCELossConfig = OCELossConfig(),
 ) -> dict[str, torch.Tensor]:
-    """Terms of the OCE loss; ``patch_masks`` (B, N, P) by the 15 % rule, ``patch_labels`` (B, P)."""
+    """Terms of the OCE loss; ``patch_masks`` (B, N, P) and ``patch_labels`` (B, P) from ``patch_targets``."""
     mse = F.mse_loss(reconstruction, features.float())
     tversky = tversky_loss(torch.softmax(mask_logits, dim=1), patch_masks)
     ce = F.cross_entropy(mask_logits, patch_labels.long())
@@ -174,13 +174,18 @@ def oce_loss(
 
 
 def patch_targets(labels: torch.Tensor, num_entities: int, patch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, H, W) entity ids -> patch masks (B, N, P) by the 15 % rule and majority labels (B, P)."""
+    """(B, H, W) entity ids -> patch masks (B, N, P) and one label per patch (B, P), both by the paper's
+    15 % rule: a patch is assigned to an object that covers more than 15 % of it (the most covering
+    one if several do), else to the robot if it covers more than 15 %, else to the background."""
     coverage = patch_coverage(labels_to_masks(labels, num_entities), patch_size)  # (B, N, P)
-    return coverage > PATCH_COVERAGE_THRESHOLD, coverage.argmax(dim=1)
+    masks = coverage > PATCH_COVERAGE_THRESHOLD
+    priority = torch.tensor([1.0, 0.0] + [2.0] * (num_entities - 2), device=labels.device)  # objects > robot > background
+    score = torch.where(masks, priority[:, None] + coverage, coverage - 1.0)  # eligible entities first
+    return masks, score.argmax(dim=1)
 
 
 def mask_iou(mask_logits: torch.Tensor, patch_labels: torch.Tensor, num_entities: int) -> torch.Tensor:
-    """(N,) IoU per entity between the argmax of the predicted masks and the majority labels."""
+    """(N,) IoU per entity between the argmax of the predicted masks and the patch labels."""
     predicted = mask_logits.argmax(dim=1)
     ious = []
     for entity in range(num_entities):
