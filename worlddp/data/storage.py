@@ -153,7 +153,7 @@ class DerivedColumns:
     ``commit`` writes a slot's rows, then lists it in the atomically replaced card.
     """
 
-    def __init__(self, directory: Path, card_name: str, identity: dict, num_slots: int, slot_len: int, **extra):
+    def __init__(self, directory: Path, card_name: str, identity: dict, episodes: int, episode_len: int, **extra):
         self.directory, self.card_path = Path(directory), Path(directory) / card_name
         if self.card_path.exists():
             self.card = read_json(self.card_path)
@@ -162,7 +162,7 @@ class DerivedColumns:
             self.directory.mkdir(parents=True, exist_ok=True)
             self.card = {"source": identity, "done_slots": [], "versions": package_versions(), **extra}
             write_json_atomic(self.card_path, self.card)
-        self.store = SlotStore(self.directory, num_slots, slot_len, len(self.card["done_slots"]))
+        self.store = SlotStore(self.directory, episodes, episode_len, len(self.card["done_slots"]))
 
     def pending(self, stored_slots: int) -> list[int]:
         """Slots of the first ``stored_slots`` not derived yet."""
