@@ -1,0 +1,80 @@
+"""Action encoder, CDiT dynamics and contact head: shapes, batching, identity at init, padding."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from worlddp.modules.dynamics import CDiT, ActionEncoder, ActionEncoderConfig, CDiTBlock, CDiTConfig, ContactHead, ContactHeadConfig
+
+# The paper's slot sizes per task; depth 2 instead of 12 keeps the d=1024 scene model quick to build.
+TASK_SIZES = {"cube-single": (3, 64), "cube-triple": (5, 128), "scene": (7, 1024)}
+
+
+@pytest.mark.parametrize("task", list(TASK_SIZES))
+def test_shapes_for_the_three_task_configs(task):
+    n, d = TASK_SIZES[task]
+    model = CDiT(CDiTConfig(num_slots=n, slot_dim=d, depth=2))
+    frames, latents, gaps = torch.randn(2, 4, n, d), torch.randn(2, 4, 32), torch.randint(1, 30, (2, 4))
+    assert model(frames, latents, gaps).shape == (2, 4, n, d)
+    assert model.rollout(frames[:, :1], torch.randn(2, 3, 32), torch.full((2, 3), 10)).shape == (2, 3, n, d)
+    head = ContactHead(ContactHeadConfig(num_objects=n - 2), in_dim=n * d)
+    assert head(frames[:, 0].flatten(1)).shape == (2, n - 2)
+    with pytest.raises(ValueError, match="CDiT built for up to 4 frames"):
+        model(torch.randn(1, 5, n, d), torch.randn(1, 5, 32), torch.ones(1, 5))
+
+
+def test_adaln_zero_blocks_start_as_identity_and_the_model_as_a_copy():
+    block = CDiTBlock(64, 4, 2.0)
+    x, context, cond = torch.randn(2, 3, 3, 64), torch.randn(2, 9, 64), torch.randn(2, 3, 64)
+    assert torch.equal(block(x, context, cond, torch.zeros(9, 9, dtype=torch.bool)), x)
+    model = CDiT(CDiTConfig(depth=3))
+    frames = torch.randn(2, 4, 3, 64)
+    assert torch.equal(model(frames, torch.randn(2, 4, 32), torch.ones(2, 4)), frames)
+
+
+def perturbed_model() -> CDiT:
+    """A CDiT whose zero-initialised layers are randomised, so that tests see a non-trivial function."""
+    torch.manual_seed(0)
+    model = CDiT(CDiTConfig(depth=2))
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(torch.randn_like(p) * 0.05)
+    return model.eval()
+
+
+def test_rollout_of_b_candidates_equals_b_single_rollouts():
+    model = perturbed_model()
+    history, latents, gaps = torch.randn(5, 2, 3, 64), torch.randn(5, 3, 32), torch.randint(1, 20, (5, 3))
+    with torch.no_grad():
+        batched = model.rollout(history, latents, gaps)
+        singles = torch.cat([model.rollout(history[i : i + 1], latents[i : i + 1], gaps[i : i + 1]) for i in range(5)])
+    assert torch.allclose(batched, singles, atol=1e-5)
+
+
+def test_predictions_are_causal_and_depend_on_their_own_action_only():
+    model = perturbed_model()
+    frames, latents, gaps = torch.randn(1, 4, 3, 64), torch.randn(1, 4, 32), torch.ones(1, 4)
+    with torch.no_grad():
+        base = model(frames, latents, gaps)
+        later = frames.clone()
+        later[:, 3] += 1.0  # a later frame does not change earlier predictions
+        assert torch.allclose(model(later, latents, gaps)[:, :3], base[:, :3], atol=1e-6)
+        other = latents.clone()
+        other[:, 1] += 1.0  # another step's action changes only that step's prediction
+        changed = model(frames, other, gaps)
+        assert torch.allclose(changed[:, [0, 2, 3]], base[:, [0, 2, 3]], atol=1e-6)
+        assert not torch.allclose(changed[:, 1], base[:, 1])
+
+
+def test_padded_action_chunk_gives_the_same_latent():
+    torch.manual_seed(0)
+    encoder = ActionEncoder(ActionEncoderConfig(hidden=64, depth=2, heads=4)).eval()
+    chunk = torch.randn(1, 7, 5)
+    padded = torch.cat([chunk, torch.randn(1, 13, 5) * 100], dim=1)  # garbage after the end
+    with torch.no_grad():
+        plain = encoder(chunk, torch.tensor([7]))
+        masked = encoder(padded, torch.tensor([7]))
+        assert plain.shape == (1, 32)
+        assert torch.allclose(plain, masked, atol=1e-5)
+        assert not torch.allclose(plain, encoder(padded, torch.tensor([20])), atol=1e-3)
