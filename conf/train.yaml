@@ -4,9 +4,10 @@ defaults:
   - oce: cube-single
   - _self_
 
-stage: oce            # oce (dynamics, contact and policy arrive with their issues)
+stage: oce            # oce | dynamics | contact (policy arrives with its issue)
 data: ???             # a play dataset directory
-rendition: 64px-fast  # which rendition's features to train on
+rendition: 64px-fast  # stage=oce: which rendition's features to train on
+slots: null           # stage=dynamics|contact: the slot cache (DIR/slots/NAME, written by recipes/encode.py)
 batch_size: 32        # paper: 64
 resume: false         # continue the run in hydra.run.dir from its last.pt
 threads: 1            # torch threads; 2 on an otherwise idle 2-core machine (big matmuls), 1 beside workers
@@ -26,6 +27,23 @@ train:
 loss:
   tversky_weight: 1.0   # the paper's lambda_oce
   ce_weight: 1.0        # not in the paper: keeps the background slot from collapsing (0 = paper's loss)
+
+dynamics:               # CDiT over slots (paper: depth 12, 4 heads, MLP ratio 2); hidden = slot dim
+  depth: 12
+  heads: 4
+  mlp_ratio: 2.0
+  n_frames: 5           # frames per training window (4 context + the predicted one)
+  window: 100           # ... at random increasing steps inside this many
+
+action_encoder:         # paper: 5 -> 256, depth 3, 4 heads -> 32
+  hidden: 256
+  depth: 3
+  heads: 4
+  latent_dim: 32
+
+contact:                # paper: Linear -> SiLU -> Linear, one logit per object
+  input: slots
+  hidden: 256
 
 logger:
   backend: csv          # csv | wandb | none

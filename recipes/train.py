@@ -1,6 +1,7 @@
 """Train one stage of WorldDP on the shared trainer.
 
     python recipes/train.py stage=oce data=data/cube-single rendition=64px-fast backbone=pixels
+    python recipes/train.py stage=dynamics data=data/cube-single slots=NAME train.lr=1e-4 train.final_lr=1e-7
     python recipes/train.py stage=oce data=... hydra.run.dir=RUN resume=true   # continue RUN bit-for-bit
 """
 
@@ -15,8 +16,9 @@ from omegaconf import DictConfig
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.train.oce_stage import train_oce
+from worlddp.train.world_model_stage import train_contact, train_dynamics
 
-STAGES = {"oce": train_oce}
+STAGES = {"oce": train_oce, "dynamics": train_dynamics, "contact": train_contact}
 
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")

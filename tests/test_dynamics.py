@@ -78,3 +78,13 @@ def test_padded_action_chunk_gives_the_same_latent():
         assert plain.shape == (1, 32)
         assert torch.allclose(plain, masked, atol=1e-5)
         assert not torch.allclose(plain, encoder(padded, torch.tensor([20])), atol=1e-3)
+
+
+def test_auroc_matches_hand_counted_pairs():
+    from worlddp.train.world_model_stage import auroc
+
+    scores = torch.tensor([0.9, 0.1, 0.8, 0.3, 0.5])
+    labels = torch.tensor([1, 0, 0, 1, 0])
+    # positives 0.9, 0.3 against negatives 0.1, 0.8, 0.5: 0.9 beats 3, 0.3 beats 1 -> 4 of 6
+    assert auroc(scores, labels) == pytest.approx(4 / 6)
+    assert auroc(scores, torch.zeros(5)) != auroc(scores, torch.zeros(5))  # nan without positives

@@ -201,6 +201,25 @@ def test_train_recipe_runs_the_oce_stage_and_writes_metrics_and_masks(tmp_path):
 
     (name,) = [p.name for p in (root / SLOT_DIR).iterdir()]
     assert open_slots(root, name)["slots"].shape == (24, 3, 64)
+    small = ["batch_size=4", "train.steps=4", "train.eval_every=2", "train.log_every=1", "threads=1"]
+    dynamics = run(
+        "recipes/train.py", "stage=dynamics", f"data={root}", f"slots={name}", *small, "dynamics.depth=2",
+        "action_encoder.hidden=32", "action_encoder.depth=1", "action_encoder.heads=2", f"hydra.run.dir={tmp_path / 'dyn'}",
+    )
+    assert dynamics.returncode == 0, dynamics.stderr[-2000:]
+    metrics = json.loads((tmp_path / "dyn" / "metrics.json").read_text())
+    assert metrics["steps"] == 4 and {"error_ratio_1", "error_ratio_3"} <= set(metrics)
+    contact = run("recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", *small, f"hydra.run.dir={tmp_path / 'contact'}")
+    assert contact.returncode == 0, contact.stderr[-2000:]
+    assert "auroc_cube" in json.loads((tmp_path / "contact" / "metrics.json").read_text())
+    evaluated = run(
+        "recipes/evaluate_wm.py", f"dynamics_run={tmp_path / 'dyn'}", f"contact_run={tmp_path / 'contact'}",
+        "batch_size=4", f"hydra.run.dir={tmp_path / 'wm'}",
+    )
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+    metrics = json.loads((tmp_path / "wm" / "metrics.json").read_text())
+    assert {"error_ratio_1", "error_ratio_4", "auroc_cube"} <= set(metrics)
+    assert (tmp_path / "wm" / "rollout.png").stat().st_size > 1000
 
 
 def test_patch_labels_follow_the_fifteen_percent_rule():

@@ -111,3 +111,24 @@ def mask_comparison(pixels: np.ndarray, predicted: np.ndarray, truth: np.ndarray
     legend = ", ".join(f"{name}" for name in entities)
     draw.text((pad, sheet.height - text_h), f"entities (colours as in show_task): {legend}", fill="black")
     return sheet
+
+
+def rollout_sheet(pixels: np.ndarray, predicted: np.ndarray, scale: int = 3) -> Image.Image:
+    """Rows of open-loop rollouts: the ground-truth frames (R, T, 3, H, W) above the masks decoded from the
+    predicted slots (R, T, h, w) at the patch grid, overlaid on the same frames."""
+    rows, steps, size = pixels.shape[0], pixels.shape[1], pixels.shape[-1] * scale
+    pad, text_h = 4, 14
+    sheet = Image.new("RGB", (steps * (size + pad) + pad, text_h + rows * (2 * size + 2 * pad)), "white")
+    draw = ImageDraw.Draw(sheet)
+    for t in range(steps):
+        draw.text((pad + t * (size + pad), 1), f"step {t + 1}", fill="black")
+    for r in range(rows):
+        y = text_h + r * (2 * size + 2 * pad)
+        for t in range(steps):
+            rgb = pixels[r, t].transpose(1, 2, 0)
+            labels = predicted[r, t]
+            full = np.kron(labels, np.ones((rgb.shape[0] // labels.shape[0], rgb.shape[1] // labels.shape[1]), dtype=labels.dtype))
+            x = pad + t * (size + pad)
+            sheet.paste(Image.fromarray(rgb).resize((size, size), Image.NEAREST), (x, y))
+            sheet.paste(Image.fromarray(overlay_labels(rgb, full, alpha=0.7)).resize((size, size), Image.NEAREST), (x, y + size + pad))
+    return sheet

@@ -1,0 +1,4 @@
+# python recipes/evaluate_wm.py dynamics_run=RUN [contact_run=RUN]
+dynamics_run: ???     # a finished `recipes/train.py stage=dynamics` run directory
+contact_run: null     # optionally a `stage=contact` run on the same slot cache
+batch_size: 64

@@ -1,0 +1,170 @@
+"""``stage=dynamics`` and ``stage=contact``: train on the cached slots of a play dataset (OCE frozen)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from omegaconf import DictConfig, OmegaConf
+
+from worlddp.data import keys as dk
+from worlddp.data.dataset import PlayData
+from worlddp.data.slots import SLOT_CARD, SLOT_DIR, open_slots
+from worlddp.data.storage import read_json
+from worlddp.envs import get_task, keys
+from worlddp.modules.dynamics import (
+    ActionEncoder,
+    ActionEncoderConfig,
+    CDiT,
+    CDiTConfig,
+    ContactHead,
+    ContactHeadConfig,
+    contact_loss,
+)
+from worlddp.modules.oce import SLOTS
+from worlddp.train.trainer import Trainer, TrainConfig, make_logger
+
+VAL_BATCHES = 4  # fixed validation windows / frames: VAL_BATCHES x batch_size
+
+
+class WorldModel(nn.Module):
+    """The action encoder and the CDiT, trained together on windows of cached slots."""
+
+    def __init__(self, encoder: ActionEncoder, dynamics: CDiT):
+        super().__init__()
+        self.encoder, self.dynamics = encoder, dynamics
+
+    def latents(self, chunks: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+        """(B, K, L, 5) chunks with (B, K) lengths -> (B, K, latent_dim)."""
+        b, k = lengths.shape
+        return self.encoder(chunks.reshape(b * k, *chunks.shape[2:]), lengths.reshape(-1)).reshape(b, k, -1)
+
+    def window_predictions(self, window) -> tuple[torch.Tensor, torch.Tensor]:
+        """(predictions of frames 1..n-1 from the frames before, the frames 1..n-1) of a (B, n) window."""
+        latents, gaps = window_moves(self, window)
+        return self.dynamics(window[SLOTS][:, :-1], latents, gaps), window[SLOTS][:, 1:]
+
+
+def window_moves(model: WorldModel, window) -> tuple[torch.Tensor, torch.Tensor]:
+    """Latent actions (B, n-1, A) and time gaps (B, n-1) of the moves between a window's frames."""
+    latents = model.latents(window[dk.ACTION_CHUNK][:, :-1], window[dk.CHUNK_LEN][:, :-1])
+    steps = window[dk.STEP].squeeze(-1)
+    return latents, (steps[:, 1:] - steps[:, :-1]).float()
+
+
+def open_loop_errors(model: WorldModel, windows: list, horizons: tuple[int, ...] = (1, 3)) -> dict:
+    """Open-loop MSE of slots rolled out from each window's first frame, and its ratio to the error of
+    copying that frame (``error_ratio_h`` < 1: better than standing still), summed over ``windows``."""
+    model_err, copy_err = dict.fromkeys(horizons, 0.0), dict.fromkeys(horizons, 0.0)
+    for window in windows:
+        slots = window[SLOTS]
+        latents, gaps = window_moves(model, window)
+        rolled = model.dynamics.rollout(slots[:, :1], latents[:, : max(horizons)], gaps[:, : max(horizons)])
+        for h in horizons:
+            model_err[h] += F.mse_loss(rolled[:, h - 1], slots[:, h]).item()
+            copy_err[h] += F.mse_loss(slots[:, 0], slots[:, h]).item()
+    return {f"error_ratio_{h}": model_err[h] / copy_err[h] for h in horizons} | {
+        f"mse_{h}": model_err[h] / len(windows) for h in horizons
+    }
+
+
+def _open(cfg: DictConfig) -> tuple[PlayData, dict]:
+    data = PlayData(cfg.data)
+    if not cfg.slots:
+        caches = sorted(p.name for p in (Path(cfg.data) / SLOT_DIR).glob("*")) if (Path(cfg.data) / SLOT_DIR).exists() else []
+        raise ValueError(f"stage={cfg.stage} needs slots=NAME, a slot cache of {cfg.data} (there: {caches or 'none'}; make one with recipes/encode.py)")
+    data.join(open_slots(cfg.data, cfg.slots))
+    return data, read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
+
+
+def _fixed_batches(buffer, seed: int) -> list:
+    buffer.set_rng(torch.Generator().manual_seed(seed))
+    return [buffer.sample() for _ in range(VAL_BATCHES)]
+
+
+def _finish(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, extra: dict) -> dict:
+    metrics = trainer.fit(resume=cfg.resume)
+    result = {"stage": stage, "steps": trainer.step, **extra, **metrics}
+    (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def build_world_model(cfg: DictConfig, slot_card: dict) -> WorldModel:
+    """The action encoder and CDiT of a run's config, sized by the slot cache it trains on."""
+    dyn = cfg.dynamics
+    return WorldModel(
+        ActionEncoder(ActionEncoderConfig(**OmegaConf.to_container(cfg.action_encoder))),
+        CDiT(CDiTConfig(num_slots=slot_card["num_slots"], slot_dim=slot_card["slot_dim"], latent_dim=cfg.action_encoder.latent_dim,
+                        depth=dyn.depth, heads=dyn.heads, mlp_ratio=dyn.mlp_ratio, max_context=dyn.n_frames - 1)),
+    )
+
+
+def build_contact_head(cfg: DictConfig, slot_card: dict, num_objects: int) -> ContactHead:
+    if cfg.contact.input != "slots":
+        raise ValueError("stage=contact trains on cached slots; contact.input=reconstruction arrives with the planner")
+    head_cfg = ContactHeadConfig(input="slots", hidden=cfg.contact.hidden, num_objects=num_objects)
+    return ContactHead(head_cfg, in_dim=slot_card["num_slots"] * slot_card["slot_dim"])
+
+
+def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
+    data, slot_card = _open(cfg)
+    dyn = cfg.dynamics
+    model = build_world_model(cfg, slot_card)
+    train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
+    generator = torch.Generator().manual_seed(train_cfg.seed)
+    buffer = data.dynamics_windows(cfg.batch_size, split="train", n_frames=dyn.n_frames, window=dyn.window)
+    buffer.set_rng(generator)
+    split = "val" if len(data.slots("val")) else "train"
+    val = _fixed_batches(data.dynamics_windows(cfg.batch_size, split=split, n_frames=dyn.n_frames, window=dyn.window), seed=1)
+
+    def loss_fn(model, window):
+        predicted, target = model.window_predictions(window)
+        return {"loss": F.mse_loss(predicted, target)}
+
+    def evaluate(step: int) -> dict:
+        return open_loop_errors(model, val)
+
+    logger = make_logger(cfg.logger.backend, out_dir, "dynamics", cfg.logger.mode)
+    trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
+    return _finish(trainer, cfg, out_dir, "dynamics", {"task": data.task, "slots": cfg.slots, "val_windows": VAL_BATCHES * cfg.batch_size})
+
+
+def auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
+    """Area under the ROC curve (probability that a positive outranks a negative); nan without both."""
+    labels = labels.bool()
+    pos, neg = scores[labels], scores[~labels]
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    ranks = torch.cat([pos, neg]).argsort().argsort().float() + 1  # ties are rare for float logits
+    return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
+
+
+def contact_aurocs(head: ContactHead, frames: list, objects: tuple[str, ...]) -> dict:
+    logits = torch.cat([head(f[SLOTS].flatten(1)) for f in frames])
+    labels = torch.cat([f[keys.CONTACT] for f in frames])
+    return {f"auroc_{name}": auroc(logits[:, i], labels[:, i]) for i, name in enumerate(objects)}
+
+
+def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
+    data, slot_card = _open(cfg)
+    objects = get_task(data.task).objects
+    model = build_contact_head(cfg, slot_card, len(objects))
+    train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
+    generator = torch.Generator().manual_seed(train_cfg.seed)
+    buffer = data.frames(cfg.batch_size, split="train")
+    buffer.set_rng(generator)
+    split = "val" if len(data.slots("val")) else "train"
+    val = _fixed_batches(data.frames(cfg.batch_size, split=split), seed=1)
+
+    def loss_fn(model, frames):
+        return {"loss": contact_loss(model(frames[SLOTS].flatten(1)), frames[keys.CONTACT])}
+
+    def evaluate(step: int) -> dict:
+        return contact_aurocs(model, val, objects)
+
+    logger = make_logger(cfg.logger.backend, out_dir, "contact", cfg.logger.mode)
+    trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
+    return _finish(trainer, cfg, out_dir, "contact", {"task": data.task, "slots": cfg.slots, "val_frames": VAL_BATCHES * cfg.batch_size})
