@@ -42,7 +42,7 @@ action_encoder:         # paper: 5 -> 256, depth 3, 4 heads -> 32
   latent_dim: 32
 
 contact:                # paper: Linear -> SiLU -> Linear, one logit per object
-  input: slots
+  input: slots          # slots (flattened) | reconstruction (mean of the OCE decoder's patch features)
   hidden: 256
 
 logger:

@@ -88,3 +88,38 @@ def test_auroc_matches_hand_counted_pairs():
     # positives 0.9, 0.3 against negatives 0.1, 0.8, 0.5: 0.9 beats 3, 0.3 beats 1 -> 4 of 6
     assert auroc(scores, labels) == pytest.approx(4 / 6)
     assert auroc(scores, torch.zeros(5)) != auroc(scores, torch.zeros(5))  # nan without positives
+
+
+def test_latent_env_passes_specs_and_runs_torchrls_cem_at_any_batch_size():
+    from torchrl.envs.utils import check_env_specs
+    from torchrl.modules import CEMPlanner
+
+    from worlddp.planning.latent_env import HISTORY, LatentEnv, planning_start
+
+    model = perturbed_model()
+    env = LatentEnv(model, num_objects=1)
+    check_env_specs(env)
+    planner = CEMPlanner(env, planning_horizon=2, optim_steps=2, num_candidates=8, top_k=2)
+    mask = torch.tensor([0.0, 0.0, 1.0])
+    for batch in ((), (4,)):
+        start = planning_start(torch.randn(*batch, 1, 3, 64), torch.randn(*batch, 3, 64), mask.expand(*batch, 3), torch.ones(*batch, 1))
+        with torch.no_grad():
+            assert planner(start.clone())["action"].shape == (*batch, 32)
+    # each env step is one batched CDiT step on the 1-frame history; the reward telescopes the goal distance
+    start = planning_start(torch.randn(4, 1, 3, 64), torch.randn(4, 3, 64), mask.expand(4, 3), torch.ones(4, 1))
+    actions = torch.randn(4, 3, 32)
+    with torch.no_grad():
+        td = start.clone()
+        rewards = []
+        for t in range(3):
+            td.set("action", actions[:, t])
+            td = env.step(td)
+            rewards.append(td["next", "reward"])
+            td = td["next"]
+        expected = start[HISTORY]
+        for t in range(3):
+            expected = model.rollout(expected, actions[:, t : t + 1], torch.full((4, 1), 25.0))
+        assert torch.allclose(td[HISTORY], expected, atol=1e-5)
+        first = ((start[HISTORY][:, -1] - start["goal_slots"]).pow(2).mean(-1) * mask).sum(-1)
+        last = ((expected[:, -1] - start["goal_slots"]).pow(2).mean(-1) * mask).sum(-1)
+        assert torch.allclose(torch.stack(rewards).sum(0).squeeze(-1), first - last, atol=1e-5)

@@ -212,6 +212,11 @@ def test_train_recipe_runs_the_oce_stage_and_writes_metrics_and_masks(tmp_path):
     contact = run("recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", *small, f"hydra.run.dir={tmp_path / 'contact'}")
     assert contact.returncode == 0, contact.stderr[-2000:]
     assert "auroc_cube" in json.loads((tmp_path / "contact" / "metrics.json").read_text())
+    from_reconstruction = run(
+        "recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", "contact.input=reconstruction", *small,
+        f"hydra.run.dir={tmp_path / 'contact-recon'}",
+    )
+    assert from_reconstruction.returncode == 0, from_reconstruction.stderr[-2000:]
     evaluated = run(
         "recipes/evaluate_wm.py", f"dynamics_run={tmp_path / 'dyn'}", f"contact_run={tmp_path / 'contact'}",
         "batch_size=4", f"hydra.run.dir={tmp_path / 'wm'}",

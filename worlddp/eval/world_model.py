@@ -20,6 +20,7 @@ from worlddp.train.world_model_stage import (
     build_contact_head,
     build_world_model,
     contact_aurocs,
+    contact_inputs,
     open_loop_errors,
     window_moves,
 )
@@ -50,8 +51,10 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
         metrics |= open_loop_errors(model, windows, horizons=tuple(range(1, ROLLOUT_STEPS + 1)))
         if contact_run is not None:
             objects = get_task(data.task).objects
-            _, head = _load(Path(contact_run), lambda c: build_contact_head(c, slot_card, len(objects)))
-            metrics |= contact_aurocs(head, _fixed_batches(data.frames(256, split), seed=2), objects)
+            contact_cfg = OmegaConf.load(Path(contact_run) / ".hydra" / "config.yaml")
+            inputs, in_dim = contact_inputs(contact_cfg, slot_card)
+            _, head = _load(Path(contact_run), lambda c: build_contact_head(c, in_dim, len(objects)))
+            metrics |= contact_aurocs(head, inputs, _fixed_batches(data.frames(256, split), seed=2), objects)
         shown = windows[0][:4]
         latents, gaps = window_moves(model, shown)
         predicted = model.dynamics.rollout(shown[SLOTS][:, :1], latents, gaps)  # (4, T, N, d)

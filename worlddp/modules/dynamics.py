@@ -181,12 +181,10 @@ class ContactHeadConfig:
 
 
 class ContactHead(nn.Module):
-    """(B, in_dim) -> (B, num_objects) contact logits."""
+    """(B, in_dim) -> (B, num_objects) contact logits (inputs: ``worlddp.train.world_model_stage.contact_inputs``)."""
 
     def __init__(self, cfg: ContactHeadConfig, in_dim: int):
         super().__init__()
-        if cfg.input not in ("slots", "reconstruction"):
-            raise ValueError(f"contact input {cfg.input!r} is not one of slots, reconstruction")
         self.cfg = cfg
         self.net = nn.Sequential(nn.Linear(in_dim, cfg.hidden), nn.SiLU(), nn.Linear(cfg.hidden, cfg.num_objects))
 

@@ -12,7 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data import keys as dk
 from worlddp.data.dataset import PlayData
-from worlddp.data.slots import SLOT_CARD, SLOT_DIR, open_slots
+from worlddp.data.slots import SLOT_CARD, SLOT_DIR, load_oce_run, open_slots
 from worlddp.data.storage import read_json
 from worlddp.envs import get_task, keys
 from worlddp.modules.dynamics import (
@@ -102,11 +102,27 @@ def build_world_model(cfg: DictConfig, slot_card: dict) -> WorldModel:
     )
 
 
-def build_contact_head(cfg: DictConfig, slot_card: dict, num_objects: int) -> ContactHead:
-    if cfg.contact.input != "slots":
-        raise ValueError("stage=contact trains on cached slots; contact.input=reconstruction arrives with the planner")
-    head_cfg = ContactHeadConfig(input="slots", hidden=cfg.contact.hidden, num_objects=num_objects)
-    return ContactHead(head_cfg, in_dim=slot_card["num_slots"] * slot_card["slot_dim"])
+def contact_inputs(cfg: DictConfig, slot_card: dict):
+    """(slots (B, N, d) -> contact-head input, its size) for ``contact.input``: flattened slots, or the
+    mean over patches of the frozen OCE decoder's reconstruction from the slots (the paper's "mean of
+    patch features", computable from predicted slots at planning time)."""
+    if cfg.contact.input == "slots":
+        return (lambda slots: slots.flatten(-2)), slot_card["num_slots"] * slot_card["slot_dim"]
+    if cfg.contact.input != "reconstruction":
+        raise ValueError(f"contact.input={cfg.contact.input!r} is not one of slots, reconstruction")
+    _, oce, backbone, _ = load_oce_run(slot_card["source"]["run"])
+    decoder = oce.decoder.requires_grad_(False)
+
+    def reconstruction_mean(slots: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return decoder(slots)[1].mean(1)  # (B, P, D) -> (B, D)
+
+    return reconstruction_mean, backbone.feature_dim
+
+
+def build_contact_head(cfg: DictConfig, in_dim: int, num_objects: int) -> ContactHead:
+    head_cfg = ContactHeadConfig(input=cfg.contact.input, hidden=cfg.contact.hidden, num_objects=num_objects)
+    return ContactHead(head_cfg, in_dim=in_dim)
 
 
 def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
@@ -142,8 +158,8 @@ def auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
     return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
 
 
-def contact_aurocs(head: ContactHead, frames: list, objects: tuple[str, ...]) -> dict:
-    logits = torch.cat([head(f[SLOTS].flatten(1)) for f in frames])
+def contact_aurocs(head: ContactHead, inputs, frames: list, objects: tuple[str, ...]) -> dict:
+    logits = torch.cat([head(inputs(f[SLOTS])) for f in frames])
     labels = torch.cat([f[keys.CONTACT] for f in frames])
     return {f"auroc_{name}": auroc(logits[:, i], labels[:, i]) for i, name in enumerate(objects)}
 
@@ -151,7 +167,8 @@ def contact_aurocs(head: ContactHead, frames: list, objects: tuple[str, ...]) ->
 def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
     data, slot_card = _open(cfg)
     objects = get_task(data.task).objects
-    model = build_contact_head(cfg, slot_card, len(objects))
+    inputs, in_dim = contact_inputs(cfg, slot_card)
+    model = build_contact_head(cfg, in_dim, len(objects))
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
     buffer = data.frames(cfg.batch_size, split="train")
@@ -160,10 +177,10 @@ def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
     val = _fixed_batches(data.frames(cfg.batch_size, split=split), seed=1)
 
     def loss_fn(model, frames):
-        return {"loss": contact_loss(model(frames[SLOTS].flatten(1)), frames[keys.CONTACT])}
+        return {"loss": contact_loss(model(inputs(frames[SLOTS])), frames[keys.CONTACT])}
 
     def evaluate(step: int) -> dict:
-        return contact_aurocs(model, val, objects)
+        return contact_aurocs(model, inputs, val, objects)
 
     logger = make_logger(cfg.logger.backend, out_dir, "contact", cfg.logger.mode)
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
