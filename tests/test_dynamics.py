@@ -123,3 +123,27 @@ def test_latent_env_passes_specs_and_runs_torchrls_cem_at_any_batch_size():
         first = ((start[HISTORY][:, -1] - start["goal_slots"]).pow(2).mean(-1) * mask).sum(-1)
         last = ((expected[:, -1] - start["goal_slots"]).pow(2).mean(-1) * mask).sum(-1)
         assert torch.allclose(torch.stack(rewards).sum(0).squeeze(-1), first - last, atol=1e-5)
+
+
+def test_modules_as_tensordict_modules():
+    from tensordict import TensorDict
+
+    from worlddp.modules.dynamics import make_action_encoder, make_contact_head, make_dynamics
+
+    td = TensorDict(
+        {
+            "action_chunk": torch.randn(2, 10, 5),
+            "chunk_len": torch.tensor([10, 4]),
+            "context_slots": torch.randn(2, 4, 3, 64),
+            "context_latents": torch.randn(2, 4, 32),
+            "context_gaps": torch.ones(2, 4),
+            "contact_input": torch.randn(2, 192),
+        },
+        batch_size=[2],
+    )
+    make_action_encoder(ActionEncoderConfig(hidden=32, depth=1, heads=2))(td)
+    make_dynamics(CDiTConfig(depth=1))(td)
+    make_contact_head(ContactHeadConfig(num_objects=1), in_dim=192)(td)
+    assert td["latent_action"].shape == (2, 32)
+    assert td["predicted_slots"].shape == (2, 4, 3, 64)
+    assert td["contact_logits"].shape == (2, 1)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from tensordict.nn import TensorDictModule
 
 ACTION_DIM = 5
 
@@ -194,3 +195,28 @@ class ContactHead(nn.Module):
 
 def contact_loss(logits: torch.Tensor, contact: torch.Tensor) -> torch.Tensor:
     return F.binary_cross_entropy_with_logits(logits, contact.float())
+
+
+# TensorDict keys of the world-model modules (the OCE's slots are worlddp.modules.oce.SLOTS).
+LATENT_ACTION = "latent_action"  # (A,)
+CONTEXT_SLOTS = "context_slots"  # (C, N, d) frames in time order
+CONTEXT_LATENTS = "context_latents"  # (C, A) the move after each frame
+CONTEXT_GAPS = "context_gaps"  # (C,) its length in env steps
+PREDICTED_SLOTS = "predicted_slots"  # (C, N, d) entry k predicts frame k + 1
+CONTACT_INPUT = "contact_input"  # (in_dim,)
+CONTACT_LOGITS = "contact_logits"  # (O,)
+
+
+def make_action_encoder(cfg: ActionEncoderConfig = ActionEncoderConfig()) -> TensorDictModule:
+    """``(action_chunk, chunk_len) -> latent_action`` for a batch of chunks (keys of worlddp.data.keys)."""
+    return TensorDictModule(ActionEncoder(cfg), in_keys=["action_chunk", "chunk_len"], out_keys=[LATENT_ACTION])
+
+
+def make_dynamics(cfg: CDiTConfig) -> TensorDictModule:
+    """``(context_slots, context_latents, context_gaps) -> predicted_slots`` (one teacher-forced pass)."""
+    return TensorDictModule(CDiT(cfg), in_keys=[CONTEXT_SLOTS, CONTEXT_LATENTS, CONTEXT_GAPS], out_keys=[PREDICTED_SLOTS])
+
+
+def make_contact_head(cfg: ContactHeadConfig, in_dim: int) -> TensorDictModule:
+    """``contact_input -> contact_logits``."""
+    return TensorDictModule(ContactHead(cfg, in_dim), in_keys=[CONTACT_INPUT], out_keys=[CONTACT_LOGITS])
