@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.data.collect import CollectionConfig, PlayWriter, collect
 from worlddp.data.dataset import PlayData
 from worlddp.data.render import render
 from worlddp.data.storage import STATES
-from tensordict import TensorDict
 
 
 def timed(fn) -> float:

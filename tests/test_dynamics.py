@@ -5,7 +5,15 @@ from __future__ import annotations
 import pytest
 import torch
 
-from worlddp.modules.dynamics import CDiT, ActionEncoder, ActionEncoderConfig, CDiTBlock, CDiTConfig, ContactHead, ContactHeadConfig
+from worlddp.modules.dynamics import (
+    ActionEncoder,
+    ActionEncoderConfig,
+    CDiT,
+    CDiTBlock,
+    CDiTConfig,
+    ContactHead,
+    ContactHeadConfig,
+)
 
 # The paper's slot sizes per task; depth 2 instead of 12 keeps the d=1024 scene model quick to build.
 TASK_SIZES = {"cube-single": (3, 64), "cube-triple": (5, 128), "scene": (7, 1024)}
@@ -128,7 +136,11 @@ def test_latent_env_passes_specs_and_runs_torchrls_cem_at_any_batch_size():
 def test_modules_as_tensordict_modules():
     from tensordict import TensorDict
 
-    from worlddp.modules.dynamics import make_action_encoder, make_contact_head, make_dynamics
+    from worlddp.modules.dynamics import (
+        make_action_encoder,
+        make_contact_head,
+        make_dynamics,
+    )
 
     td = TensorDict(
         {

@@ -11,9 +11,14 @@ import pytest
 import torch
 import torch.nn as nn
 
-from worlddp.modules.backbones import DinoV2, PixelPatches, make_backbone, read_dinov2_weights
+from worlddp.modules.backbones import (
+    DinoV2,
+    PixelPatches,
+    make_backbone,
+    read_dinov2_weights,
+)
 from worlddp.modules.oce import ObjectCentricEncoder, OCEConfig, mask_iou, tversky_loss
-from worlddp.train.trainer import Trainer, TrainConfig
+from worlddp.train.trainer import TrainConfig, Trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -158,7 +163,11 @@ def test_resume_continues_bit_for_bit(tmp_path):
 
 def test_backbone_and_cache_mismatch_raise(tmp_path):
     from worlddp.data.collect import CollectionConfig, collect
-    from worlddp.data.features import FeatureCacheMismatch, cache_features, open_features
+    from worlddp.data.features import (
+        FeatureCacheMismatch,
+        cache_features,
+        open_features,
+    )
     from worlddp.data.render import render
 
     root = tmp_path / "ds"

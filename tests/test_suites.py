@@ -8,7 +8,16 @@ import numpy as np
 import pytest
 
 from tests.conftest import TEST_IMAGE_SIZE
-from worlddp.envs import TASKS, ManifestError, OGBenchTask, generate_suite, get_task, keys, load_suite, make_env
+from worlddp.envs import (
+    TASKS,
+    ManifestError,
+    OGBenchTask,
+    generate_suite,
+    get_task,
+    keys,
+    load_suite,
+    make_env,
+)
 
 N = 12
 

@@ -20,7 +20,16 @@ from tqdm import tqdm
 from worlddp.data import keys as dk
 from worlddp.data.play_env import PlayEnv
 from worlddp.data.play_policy import ORACLE_KINDS, OraclePlayPolicy
-from worlddp.data.storage import CARD, STATES, SlotStore, check_same_config, load_card, new_card, update_counts, write_json_atomic
+from worlddp.data.storage import (
+    CARD,
+    STATES,
+    SlotStore,
+    check_same_config,
+    load_card,
+    new_card,
+    update_counts,
+    write_json_atomic,
+)
 from worlddp.envs import keys
 from worlddp.envs.tasks import get_task
 

@@ -12,7 +12,14 @@ from torchrl.envs import Transform
 from worlddp.data import keys as dk
 from worlddp.data.render import rendition_name
 from worlddp.data.samplers import DynamicsWindowSampler, FrameSampler, PolicyPairSampler
-from worlddp.data.storage import RENDITION_CARD, RENDITIONS, STATES, is_val_episode, load_card, read_json
+from worlddp.data.storage import (
+    RENDITION_CARD,
+    RENDITIONS,
+    STATES,
+    is_val_episode,
+    load_card,
+    read_json,
+)
 from worlddp.envs import keys
 
 SPLITS = ("train", "val", "all")

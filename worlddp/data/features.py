@@ -15,7 +15,14 @@ from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.storage import CARD, DerivedColumns, check_same_config, load_card, read_json, write_json_atomic
+from worlddp.data.storage import (
+    CARD,
+    DerivedColumns,
+    check_same_config,
+    load_card,
+    read_json,
+    write_json_atomic,
+)
 from worlddp.envs import keys
 from worlddp.modules.backbones import FEATURES
 

@@ -16,7 +16,15 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from worlddp.data import keys as dk
-from worlddp.data.storage import CARD, RENDITION_CARD, RENDITIONS, STATES, DerivedColumns, load_card, write_json_atomic
+from worlddp.data.storage import (
+    CARD,
+    RENDITION_CARD,
+    RENDITIONS,
+    STATES,
+    DerivedColumns,
+    load_card,
+    write_json_atomic,
+)
 from worlddp.envs import keys
 from worlddp.envs.simulator import LOOKS, Simulator, check_image_size
 from worlddp.envs.state import SimState

@@ -11,7 +11,13 @@ from gymnasium import spaces
 
 from worlddp.envs import keys
 from worlddp.envs.episodes import Episode
-from worlddp.envs.suites import EpisodeSuite, check_suite_fits, load_suite, sample_unsolved_episode, task_rng
+from worlddp.envs.suites import (
+    EpisodeSuite,
+    check_suite_fits,
+    load_suite,
+    sample_unsolved_episode,
+    task_rng,
+)
 from worlddp.envs.tasks import get_task
 
 

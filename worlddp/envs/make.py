@@ -5,7 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from torchrl.envs import Compose, DTypeCastTransform, GymWrapper, InitTracker, StepCounter, TransformedEnv
+from torchrl.envs import (
+    Compose,
+    DTypeCastTransform,
+    GymWrapper,
+    InitTracker,
+    StepCounter,
+    TransformedEnv,
+)
 
 from worlddp.envs import keys
 from worlddp.envs.gym_env import OGBenchTask

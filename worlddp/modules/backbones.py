@@ -199,7 +199,9 @@ def read_dinov2_weights(path: str | Path) -> dict[str, torch.Tensor]:
     if path.is_dir():
         safetensors, binary = path / "model.safetensors", path / "pytorch_model.bin"
         if safetensors.exists():
-            from safetensors.torch import load_file  # installed with transformers (the dinov2 extra)
+            from safetensors.torch import (
+                load_file,  # installed with transformers (the dinov2 extra)
+            )
 
             return _from_transformers(load_file(str(safetensors)))
         if binary.exists():

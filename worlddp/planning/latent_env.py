@@ -36,8 +36,7 @@ class _LatentStep(nn.Module):
         self.dynamics, self.gap = dynamics, gap
 
     def forward(self, history, action, goal, mask):
-        lead = history.shape[:-3]
-        flat = history.reshape(-1, *history.shape[-3:])
+        flat = history.reshape(-1, *history.shape[-3:])  # (B, H, N, d) for any leading batch
         gaps = torch.full((flat.shape[0], 1), self.gap, device=history.device)
         nxt = self.dynamics.rollout(flat, action.reshape(-1, 1, action.shape[-1]), gaps)  # (B, 1, N, d)
         new_history = torch.cat([flat[:, 1:], nxt], dim=1).reshape(history.shape)

@@ -14,8 +14,15 @@ from worlddp.data.features import open_features
 from worlddp.envs import get_task, keys
 from worlddp.eval.figures import mask_comparison
 from worlddp.modules.backbones import FEATURES, make_backbone
-from worlddp.modules.oce import ObjectCentricEncoder, OCEConfig, OCELossConfig, mask_iou, oce_loss, patch_targets
-from worlddp.train.trainer import Trainer, TrainConfig, make_logger
+from worlddp.modules.oce import (
+    ObjectCentricEncoder,
+    OCEConfig,
+    OCELossConfig,
+    mask_iou,
+    oce_loss,
+    patch_targets,
+)
+from worlddp.train.trainer import TrainConfig, Trainer, make_logger
 
 VAL_FRAMES = 512  # fixed validation frames: evenly spaced over the validation episodes
 

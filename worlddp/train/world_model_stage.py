@@ -25,7 +25,7 @@ from worlddp.modules.dynamics import (
     contact_loss,
 )
 from worlddp.modules.oce import SLOTS
-from worlddp.train.trainer import Trainer, TrainConfig, make_logger
+from worlddp.train.trainer import TrainConfig, Trainer, make_logger
 
 VAL_BATCHES = 4  # fixed validation windows / frames: VAL_BATCHES x batch_size
 
