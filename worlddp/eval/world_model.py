@@ -16,7 +16,7 @@ from worlddp.eval.figures import rollout_sheet
 from worlddp.modules.oce import SLOTS
 from worlddp.train.trainer import CHECKPOINT
 from worlddp.train.world_model_stage import (
-    _fixed_batches,
+    fixed_batches,
     build_contact_head,
     build_world_model,
     contact_aurocs,
@@ -47,14 +47,14 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
     window = min(cfg.dynamics.window, data.episode_len)
     metrics: dict = {"task": data.task, "split": split}
     with torch.no_grad():
-        windows = _fixed_batches(data.dynamics_windows(batch_size, split, ROLLOUT_STEPS + 1, window), seed=2)
+        windows = fixed_batches(data.dynamics_windows(batch_size, split, ROLLOUT_STEPS + 1, window), seed=2)
         metrics |= open_loop_errors(model, windows, horizons=tuple(range(1, ROLLOUT_STEPS + 1)))
         if contact_run is not None:
             objects = get_task(data.task).objects
             contact_cfg = OmegaConf.load(Path(contact_run) / ".hydra" / "config.yaml")
             inputs, in_dim = contact_inputs(contact_cfg, slot_card)
             _, head = _load(Path(contact_run), lambda c: build_contact_head(c, in_dim, len(objects)))
-            metrics |= contact_aurocs(head, inputs, _fixed_batches(data.frames(256, split), seed=2), objects)
+            metrics |= contact_aurocs(head, inputs, fixed_batches(data.frames(256, split), seed=2), objects)
         shown = windows[0][:4]
         latents, gaps = window_moves(model, shown)
         predicted = model.dynamics.rollout(shown[SLOTS][:, :1], latents, gaps)  # (4, T, N, d)

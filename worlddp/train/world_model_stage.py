@@ -80,7 +80,8 @@ def _open(cfg: DictConfig) -> tuple[PlayData, dict]:
     return data, read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
 
 
-def _fixed_batches(buffer, seed: int) -> list:
+def fixed_batches(buffer, seed: int) -> list:
+    """``VAL_BATCHES`` samples of ``buffer`` drawn with their own seeded generator (the same every call)."""
     buffer.set_rng(torch.Generator().manual_seed(seed))
     return [buffer.sample() for _ in range(VAL_BATCHES)]
 
@@ -134,7 +135,7 @@ def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
     buffer = data.dynamics_windows(cfg.batch_size, split="train", n_frames=dyn.n_frames, window=dyn.window)
     buffer.set_rng(generator)
     split = "val" if len(data.slots("val")) else "train"
-    val = _fixed_batches(data.dynamics_windows(cfg.batch_size, split=split, n_frames=dyn.n_frames, window=dyn.window), seed=1)
+    val = fixed_batches(data.dynamics_windows(cfg.batch_size, split=split, n_frames=dyn.n_frames, window=dyn.window), seed=1)
 
     def loss_fn(model, window):
         predicted, target = model.window_predictions(window)
@@ -174,7 +175,7 @@ def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
     buffer = data.frames(cfg.batch_size, split="train")
     buffer.set_rng(generator)
     split = "val" if len(data.slots("val")) else "train"
-    val = _fixed_batches(data.frames(cfg.batch_size, split=split), seed=1)
+    val = fixed_batches(data.frames(cfg.batch_size, split=split), seed=1)
 
     def loss_fn(model, frames):
         return {"loss": contact_loss(model(inputs(frames[SLOTS])), frames[keys.CONTACT])}
