@@ -16,11 +16,11 @@ from worlddp.eval.figures import rollout_sheet
 from worlddp.modules.oce import SLOTS
 from worlddp.train.trainer import CHECKPOINT
 from worlddp.train.world_model_stage import (
-    fixed_batches,
     build_contact_head,
     build_world_model,
     contact_aurocs,
     contact_inputs,
+    fixed_batches,
     open_loop_errors,
     window_moves,
 )
