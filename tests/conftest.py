@@ -1,6 +1,12 @@
-"""Shared fixtures: one small env per task for the whole session (building one costs a few seconds)."""
+"""Shared fixtures: one small env per task, and one tiny trained pipeline (play data, OCE, slots,
+dynamics, contact head), each built once per session."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 import torch
@@ -19,3 +25,51 @@ def task_env(request):
     env = make_env(request.param, image_size=TEST_IMAGE_SIZE, look="fast", seed=0)
     yield request.param, env
     env.close()
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """A recipe (or script) of the repository run as a user would, from its root."""
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+@dataclass(frozen=True)
+class TinyRuns:
+    data: Path  # a 2 x 12 cube-single dataset at 32 px
+    slots: str  # its slot cache name
+    oce: Path
+    dynamics: Path
+    contact: Path
+
+
+@pytest.fixture(scope="session")
+def tiny_runs(tmp_path_factory) -> TinyRuns:
+    """Every training stage of the recipes at toy size (seconds each), in one temporary directory."""
+    from worlddp.data.collect import CollectionConfig, collect
+    from worlddp.data.render import render
+    from worlddp.data.slots import SLOT_DIR
+
+    tmp = tmp_path_factory.mktemp("pipeline")
+    root = tmp / "ds"
+    collect(root, CollectionConfig("cube-single", episodes=2, episode_len=12), progress=False)
+    render(root, image_size=32, look="fast", progress=False)
+
+    def check(result: subprocess.CompletedProcess) -> None:
+        assert result.returncode == 0, result.stderr[-3000:]
+
+    check(run_script("recipes/cache_features.py", f"data={root}", "rendition=32px-fast", f"hydra.run.dir={tmp / 'cache'}"))
+    check(run_script(
+        "recipes/train.py", "stage=oce", f"data={root}", "rendition=32px-fast", "batch_size=4", "train.steps=6",
+        "train.ckpt_every=3", "train.eval_every=3", "train.log_every=1", "oce.decoder_hidden=32", f"hydra.run.dir={tmp / 'oce'}",
+    ))
+    check(run_script("recipes/encode.py", f"data={root}", f"run={tmp / 'oce'}", f"hydra.run.dir={tmp / 'enc'}"))
+    (name,) = [p.name for p in (root / SLOT_DIR).iterdir()]
+    small = ["batch_size=4", "train.steps=4", "train.eval_every=2", "train.log_every=1", "threads=1"]
+    check(run_script(
+        "recipes/train.py", "stage=dynamics", f"data={root}", f"slots={name}", *small, "dynamics.depth=2",
+        "action_encoder.hidden=32", "action_encoder.depth=1", "action_encoder.heads=2", f"hydra.run.dir={tmp / 'dyn'}",
+    ))
+    check(run_script("recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", *small, f"hydra.run.dir={tmp / 'contact'}"))
+    return TinyRuns(root, name, tmp / "oce", tmp / "dyn", tmp / "contact")

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -19,6 +17,8 @@ from worlddp.modules.backbones import (
 )
 from worlddp.modules.oce import ObjectCentricEncoder, OCEConfig, mask_iou, tversky_loss
 from worlddp.train.trainer import TrainConfig, Trainer
+
+from .conftest import run_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -182,58 +182,36 @@ def test_backbone_and_cache_mismatch_raise(tmp_path):
         open_features(root, "16px-fast", make_backbone("pixels", 4))
 
 
-def test_train_recipe_runs_the_oce_stage_and_writes_metrics_and_masks(tmp_path):
-    from worlddp.data.collect import CollectionConfig, collect
-    from worlddp.data.render import render
-
-    root = tmp_path / "ds"
-    collect(root, CollectionConfig("cube-single", episodes=2, episode_len=12), progress=False)
-    render(root, image_size=32, look="fast", progress=False)
-    run = lambda *args: subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    cached = run("recipes/cache_features.py", f"data={root}", "rendition=32px-fast", f"hydra.run.dir={tmp_path / 'cache'}")
-    assert cached.returncode == 0, cached.stderr[-2000:]
-    trained = run(
-        "recipes/train.py", "stage=oce", f"data={root}", "rendition=32px-fast", "batch_size=4", "train.steps=6",
-        "train.ckpt_every=3", "train.eval_every=3", "train.log_every=1", "oce.decoder_hidden=32", f"hydra.run.dir={tmp_path / 'run'}",
-    )
-    assert trained.returncode == 0, trained.stderr[-2000:]
-    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+def test_the_training_recipes_write_metrics_checkpoints_logs_and_pictures(tiny_runs):
+    runs = tiny_runs
+    metrics = json.loads((runs.oce / "metrics.json").read_text())
     assert metrics["steps"] == 6 and set(metrics) >= {"miou", "iou_robot", "iou_background", "iou_cube"}
-    assert (tmp_path / "run" / "oce_masks.png").stat().st_size > 1000
-    assert (tmp_path / "run" / "last.pt").exists()
-    scalars = tmp_path / "run" / "oce" / "scalars"
+    assert (runs.oce / "oce_masks.png").stat().st_size > 1000
+    assert (runs.oce / "last.pt").exists()
+    scalars = runs.oce / "oce" / "scalars"
     assert (scalars / "train" / "loss.csv").read_text().count("\n") >= 6, "the CSV logger got every step"
     assert (scalars / "val" / "miou.csv").exists()
-    encoded = run("recipes/encode.py", f"data={root}", f"run={tmp_path / 'run'}", f"hydra.run.dir={tmp_path / 'enc'}")
-    assert encoded.returncode == 0, encoded.stderr[-2000:]
-    from worlddp.data.slots import SLOT_DIR, open_slots
+    from worlddp.data.slots import open_slots
 
-    (name,) = [p.name for p in (root / SLOT_DIR).iterdir()]
-    assert open_slots(root, name)["slots"].shape == (24, 3, 64)
-    small = ["batch_size=4", "train.steps=4", "train.eval_every=2", "train.log_every=1", "threads=1"]
-    dynamics = run(
-        "recipes/train.py", "stage=dynamics", f"data={root}", f"slots={name}", *small, "dynamics.depth=2",
-        "action_encoder.hidden=32", "action_encoder.depth=1", "action_encoder.heads=2", f"hydra.run.dir={tmp_path / 'dyn'}",
-    )
-    assert dynamics.returncode == 0, dynamics.stderr[-2000:]
-    metrics = json.loads((tmp_path / "dyn" / "metrics.json").read_text())
+    assert open_slots(runs.data, runs.slots)["slots"].shape == (24, 3, 64)
+    metrics = json.loads((runs.dynamics / "metrics.json").read_text())
     assert metrics["steps"] == 4 and {"error_ratio_1", "error_ratio_3"} <= set(metrics)
-    contact = run("recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", *small, f"hydra.run.dir={tmp_path / 'contact'}")
-    assert contact.returncode == 0, contact.stderr[-2000:]
-    assert "auroc_cube" in json.loads((tmp_path / "contact" / "metrics.json").read_text())
-    from_reconstruction = run(
-        "recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", "contact.input=reconstruction", *small,
-        f"hydra.run.dir={tmp_path / 'contact-recon'}",
+    assert "auroc_cube" in json.loads((runs.contact / "metrics.json").read_text())
+    small = ["batch_size=4", "train.steps=4", "train.eval_every=2", "train.log_every=1", "threads=1"]
+    tmp = runs.oce.parent
+    from_reconstruction = run_script(
+        "recipes/train.py", "stage=contact", f"data={runs.data}", f"slots={runs.slots}", "contact.input=reconstruction", *small,
+        f"hydra.run.dir={tmp / 'contact-recon'}",
     )
     assert from_reconstruction.returncode == 0, from_reconstruction.stderr[-2000:]
-    evaluated = run(
-        "recipes/evaluate_wm.py", f"dynamics_run={tmp_path / 'dyn'}", f"contact_run={tmp_path / 'contact'}",
-        "batch_size=4", f"hydra.run.dir={tmp_path / 'wm'}",
+    evaluated = run_script(
+        "recipes/evaluate_wm.py", f"dynamics_run={runs.dynamics}", f"contact_run={runs.contact}",
+        "batch_size=4", f"hydra.run.dir={tmp / 'wm'}",
     )
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
-    metrics = json.loads((tmp_path / "wm" / "metrics.json").read_text())
+    metrics = json.loads((tmp / "wm" / "metrics.json").read_text())
     assert {"error_ratio_1", "error_ratio_4", "auroc_cube"} <= set(metrics)
-    assert (tmp_path / "wm" / "rollout.png").stat().st_size > 1000
+    assert (tmp / "wm" / "rollout.png").stat().st_size > 1000
 
 
 def test_patch_labels_follow_the_fifteen_percent_rule():

@@ -132,3 +132,20 @@ def rollout_sheet(pixels: np.ndarray, predicted: np.ndarray, scale: int = 3) -> 
             sheet.paste(Image.fromarray(rgb).resize((size, size), Image.NEAREST), (x, y))
             sheet.paste(Image.fromarray(overlay_labels(rgb, full, alpha=0.7)).resize((size, size), Image.NEAREST), (x, y + size + pad))
     return sheet
+
+
+def plan_sheet(start: np.ndarray, goal: np.ndarray, labels: np.ndarray, captions: list[str], scale: int = 3) -> Image.Image:
+    """A plan at a glance: the start and goal images (3, H, W) above the entity maps (K, h, w) decoded from
+    the start slots, each subgoal and the goal slots (K = T + 2 columns, captioned)."""
+    size, pad, text_h = start.shape[-1] * scale, 4, 14
+    columns = len(labels)
+    sheet = Image.new("RGB", (columns * (size + pad) + pad, text_h + 2 * (size + pad) + pad), "white")
+    draw = ImageDraw.Draw(sheet)
+    for k, caption in enumerate(captions):
+        draw.text((pad + k * (size + pad), 1), caption, fill="black")
+    for k, image in ((0, start), (columns - 1, goal)):
+        sheet.paste(Image.fromarray(image.transpose(1, 2, 0)).resize((size, size), Image.NEAREST), (pad + k * (size + pad), text_h))
+    for k in range(columns):
+        colours = ENTITY_PALETTE[labels[k]].astype(np.uint8)
+        sheet.paste(Image.fromarray(colours).resize((size, size), Image.NEAREST), (pad + k * (size + pad), text_h + size + pad))
+    return sheet

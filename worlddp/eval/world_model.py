@@ -14,7 +14,7 @@ from worlddp.data.storage import read_json
 from worlddp.envs import get_task, keys
 from worlddp.eval.figures import rollout_sheet
 from worlddp.modules.oce import SLOTS
-from worlddp.train.trainer import CHECKPOINT
+from worlddp.train.trainer import load_run
 from worlddp.train.world_model_stage import (
     build_contact_head,
     build_world_model,
@@ -28,18 +28,11 @@ from worlddp.train.world_model_stage import (
 ROLLOUT_STEPS = 4
 
 
-def _load(run: Path, build):
-    cfg = OmegaConf.load(run / ".hydra" / "config.yaml")
-    model = build(cfg)
-    model.load_state_dict(torch.load(run / CHECKPOINT, map_location="cpu", weights_only=False)["model"])
-    return cfg, model.eval()
-
-
 def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | None, out_dir: Path, batch_size: int = 64) -> dict:
     dynamics_run = Path(dynamics_run)
     cfg = OmegaConf.load(dynamics_run / ".hydra" / "config.yaml")
     slot_card = read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
-    _, model = _load(dynamics_run, lambda c: build_world_model(c, slot_card))
+    _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     oce_cfg, oce, _, _ = load_oce_run(slot_card["source"]["run"])
     data = PlayData(cfg.data, rendition=oce_cfg.rendition)
     data.join(open_slots(cfg.data, cfg.slots))
@@ -53,7 +46,7 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
             objects = get_task(data.task).objects
             contact_cfg = OmegaConf.load(Path(contact_run) / ".hydra" / "config.yaml")
             inputs, in_dim = contact_inputs(contact_cfg, slot_card)
-            _, head = _load(Path(contact_run), lambda c: build_contact_head(c, in_dim, len(objects)))
+            _, head = load_run(contact_run, lambda c: build_contact_head(c, in_dim, len(objects)), "contact")
             metrics |= contact_aurocs(head, inputs, fixed_batches(data.frames(256, split), seed=2), objects)
         shown = windows[0][:4]
         latents, gaps = window_moves(model, shown)

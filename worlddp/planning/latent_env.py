@@ -1,10 +1,11 @@
 """``LatentEnv``: the world model as a TorchRL env that any sum-of-rewards planner can roll out.
 
-State: the slot history ``(history, N, d)``; action: one latent action (a chunk of ``gap`` env steps);
-static observations: the goal slots, the target-object mask over slots and the contact reference. The
-reward telescopes a terminal cost, r_t = C(s_{t-1}) - C(s_t), so ranking candidates by summed reward
-ranks them by the cost of their last state. The cost here is the object-slot distance to the goal
-(the contact term joins with the planner issue).
+State: the slot history ``(history, N, d)`` and the running maximum of the predicted contact
+probabilities ``(O,)``; action: one latent action (a chunk of ``gap`` env steps); static observations:
+the goal slots, the target-object mask over slots and the contact reference. One step is a
+``TensorDictSequential``: cost before, CDiT step, contact update, cost after, reward. The reward
+telescopes the terminal cost, r_t = C(s_{t-1}) - C(s_t), so ranking candidates by summed reward ranks
+them by the cost of their last state (``worlddp.planning.cost``).
 """
 
 from __future__ import annotations
@@ -12,61 +13,107 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
 from worlddp.modules.dynamics import CDiT
+from worlddp.planning.cost import ObjectCentricCost
 
 HISTORY = "slot_history"  # (H, N, d)
+CONTACT_MAX = "contact_max"  # (O,): max over the imagined steps so far of the contact probabilities
 GOAL = "goal_slots"  # (N, d)
 TARGET_MASK = "target_mask"  # (N,): 1 for the slots the cost looks at
-CONTACT_REF = "contact_ref"  # (O,): one-hot over objects
+CONTACT_REF = "contact_ref"  # (O,): (multi-)hot over the target objects
+COST = "cost"  # (1,): the cost of the current imagined state
+_PREV_COST = "_prev_cost"  # (1,): intermediate of a step, not kept
+STATIC = (GOAL, TARGET_MASK, CONTACT_REF)
 
 
-def object_slot_cost(slots: torch.Tensor, goal: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean squared distance of the masked slots to the goal's: (..., N, d) -> (..., 1)."""
-    per_slot = (slots - goal).pow(2).mean(-1)  # (..., N)
-    return ((per_slot * mask).sum(-1) / mask.sum(-1).clamp(min=1)).unsqueeze(-1)
+class _DynamicsStep(nn.Module):
+    """history (..., H, N, d), latent action (..., A) -> history shifted by one predicted frame."""
 
-
-class _LatentStep(nn.Module):
     def __init__(self, dynamics: CDiT, gap: float):
         super().__init__()
         self.dynamics, self.gap = dynamics, gap
 
-    def forward(self, history, action, goal, mask):
+    def forward(self, history: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         flat = history.reshape(-1, *history.shape[-3:])  # (B, H, N, d) for any leading batch
         gaps = torch.full((flat.shape[0], 1), self.gap, device=history.device)
         nxt = self.dynamics.rollout(flat, action.reshape(-1, 1, action.shape[-1]), gaps)  # (B, 1, N, d)
-        new_history = torch.cat([flat[:, 1:], nxt], dim=1).reshape(history.shape)
-        before = object_slot_cost(history[..., -1, :, :], goal, mask)
-        after = object_slot_cost(new_history[..., -1, :, :], goal, mask)
-        return new_history, before - after
+        return torch.cat([flat[:, 1:], nxt], dim=1).reshape(history.shape)
+
+
+class _ContactUpdate(nn.Module):
+    def __init__(self, cost: ObjectCentricCost):
+        super().__init__()
+        self.cost = cost
+
+    def forward(self, history: torch.Tensor, contact_max: torch.Tensor) -> torch.Tensor:
+        return torch.maximum(contact_max, self.cost.contact_probs(history[..., -1, :, :]))
+
+
+class _LastFrameCost(nn.Module):
+    def __init__(self, cost: ObjectCentricCost):
+        super().__init__()
+        self.cost = cost
+
+    def forward(self, history, contact_max, goal, target_mask, contact_ref) -> torch.Tensor:
+        return self.cost(history[..., -1, :, :], contact_max, goal, target_mask, contact_ref)
+
+
+def _cost_module(cost: ObjectCentricCost, out_key: str) -> TensorDictModule:
+    return TensorDictModule(_LastFrameCost(cost), in_keys=[HISTORY, CONTACT_MAX, *STATIC], out_keys=[out_key])
+
+
+class _Difference(nn.Module):
+    def forward(self, before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
+        return before - after
 
 
 class LatentEnv(ModelBasedEnvBase):
-    """The slot world model as a ``ModelBasedEnvBase`` with ``batch_size=()`` (any input batch works).
+    """The slot world model and the object-centric cost as a ``ModelBasedEnvBase`` with ``batch_size=()``
+    (any input batch works).
 
     Args:
         dynamics: a trained ``CDiT``.
         num_objects: objects of the task (the contact reference's length).
+        cost: the ``ObjectCentricCost`` (default: slot distance only).
         history: frames of slot history in the state.
         gap: env steps one latent action covers (the time-gap input of the CDiT).
         latent_dim: size of the latent action.
     """
 
-    def __init__(self, dynamics: CDiT, num_objects: int, history: int = 1, gap: float = 25.0, latent_dim: int = 32, device="cpu"):
+    def __init__(
+        self,
+        dynamics: CDiT,
+        num_objects: int,
+        cost: ObjectCentricCost | None = None,
+        history: int = 1,
+        gap: float = 25.0,
+        latent_dim: int = 32,
+        device="cpu",
+    ):
         if not 1 <= history <= dynamics.cfg.max_context:
             raise ValueError(f"history={history} must be in 1..{dynamics.cfg.max_context} (the CDiT's context)")
-        world_model = TensorDictModule(
-            _LatentStep(dynamics, float(gap)), in_keys=[HISTORY, "action", GOAL, TARGET_MASK], out_keys=[HISTORY, "reward"]
-        )
-        super().__init__(world_model, device=device, batch_size=torch.Size([]))
+        if dynamics.cfg.num_slots != num_objects + 2:
+            raise ValueError(f"the CDiT has {dynamics.cfg.num_slots} slots but the task has {num_objects} objects (+ robot, background)")
+        cost = cost if cost is not None else ObjectCentricCost()
+        steps = [
+            _cost_module(cost, _PREV_COST),
+            TensorDictModule(_DynamicsStep(dynamics, float(gap)), in_keys=[HISTORY, "action"], out_keys=[HISTORY]),
+        ]
+        if cost.uses_contact:
+            steps.append(TensorDictModule(_ContactUpdate(cost), in_keys=[HISTORY, CONTACT_MAX], out_keys=[CONTACT_MAX]))
+        steps += [_cost_module(cost, COST), TensorDictModule(_Difference(), in_keys=[_PREV_COST, COST], out_keys=["reward"])]
+        super().__init__(TensorDictSequential(*steps), device=device, batch_size=torch.Size([]))
+        self.cost = cost
         n, d = dynamics.cfg.num_slots, dynamics.cfg.slot_dim
         self.observation_spec = Composite(
             {
                 HISTORY: Unbounded((history, n, d)),
+                CONTACT_MAX: Unbounded((num_objects,)),
+                COST: Unbounded((1,)),
                 GOAL: Unbounded((n, d)),
                 TARGET_MASK: Unbounded((n,)),
                 CONTACT_REF: Unbounded((num_objects,)),
@@ -88,15 +135,26 @@ class LatentEnv(ModelBasedEnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         out = super()._step(tensordict)
-        for key in (GOAL, TARGET_MASK, CONTACT_REF):  # static: carried from step to step
+        for key in STATIC:  # carried from step to step
             out.set(key, tensordict.get(key))
+        if not self.cost.uses_contact:
+            out.set(CONTACT_MAX, tensordict.get(CONTACT_MAX))
         out.update(self.full_done_spec.zero(tensordict.shape))
         return out
 
 
 def planning_start(slots: torch.Tensor, goal: torch.Tensor, target_mask: torch.Tensor, contact_ref: torch.Tensor) -> TensorDict:
-    """The tensordict a planner starts from: current slots (B, H, N, d) and the goal description."""
+    """The tensordict a planner starts from: current slots (B, H, N, d) and the goal description.
+    The contact maximum starts at zero; ``cost`` is filled by the first imagined step."""
+    batch = slots.shape[:-3]
     return TensorDict(
-        {HISTORY: slots, GOAL: goal, TARGET_MASK: target_mask.float(), CONTACT_REF: contact_ref.float()},
-        batch_size=slots.shape[:-3],
+        {
+            HISTORY: slots,
+            CONTACT_MAX: torch.zeros(*batch, contact_ref.shape[-1], device=slots.device),
+            COST: torch.zeros(*batch, 1, device=slots.device),
+            GOAL: goal,
+            TARGET_MASK: target_mask.float(),
+            CONTACT_REF: contact_ref.float(),
+        },
+        batch_size=batch,
     )

@@ -21,6 +21,23 @@ from tqdm import tqdm
 CHECKPOINT = "last.pt"
 
 
+def load_run(run: str | Path, build: Callable, stage: str | None = None):
+    """(config, model) of a finished recipe run: ``build(cfg)`` makes the model, ``last.pt`` fills it."""
+    from omegaconf import OmegaConf
+
+    run = Path(run)
+    config_path, checkpoint = run / ".hydra" / "config.yaml", run / CHECKPOINT
+    for path in (config_path, checkpoint):
+        if not path.exists():
+            raise FileNotFoundError(f"{run} is not a finished {f'stage={stage} ' if stage else ''}run (no {path.relative_to(run)})")
+    cfg = OmegaConf.load(config_path)
+    if stage is not None and cfg.get("stage") != stage:
+        raise ValueError(f"{run} is a stage={cfg.get('stage')} run, not stage={stage}")
+    model = build(cfg)
+    model.load_state_dict(torch.load(checkpoint, map_location="cpu", weights_only=False)["model"])
+    return cfg, model.eval()
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """``lr`` is the one-cycle peak, reached after ``warmup_fraction`` of the steps, annealed by cosine

@@ -1,0 +1,19 @@
+# The paper's particle filter; T, Q, sigma, M, L and lambda_plan come from its table (Appendix,
+# "Planning Parameters") for the task of the run: override any of them, e.g. planner.optim_steps=5.
+name: pf
+paper:
+  cube-single:    {planning_horizon: 3, num_candidates: 600, sigma: 1.0, top_k: 10, optim_steps: 20, lambda_plan: 0.1}
+  cube-triple:    {planning_horizon: 3, num_candidates: 600, sigma: 0.5, top_k: 10, optim_steps: 10, lambda_plan: 0.05}
+  scene-direct:   {planning_horizon: 2, num_candidates: 600, sigma: 0.1, top_k: 10, optim_steps: 10, lambda_plan: 0.1}
+  scene-composite: {planning_horizon: 2, num_candidates: 600, sigma: 0.1, top_k: 10, optim_steps: 10, lambda_plan: 0.1}
+planning_horizon: ${.paper.${task}.planning_horizon}   # T
+num_candidates: ${.paper.${task}.num_candidates}       # Q
+sigma: ${.paper.${task}.sigma}
+top_k: ${.paper.${task}.top_k}                         # M (elites)
+optim_steps: ${.paper.${task}.optim_steps}             # L
+lambda_plan: ${.paper.${task}.lambda_plan}
+gap: 30              # env steps per latent action (not in the paper)
+history: 1           # frames of slot history in the latent state
+keep_means: true     # the particles are candidates of the next step too (pseudo-code: false)
+seeds: true          # keypoint seeds through the action encoder (false: zero means)
+temperature: 1.0     # unused by the PF

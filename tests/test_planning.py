@@ -1,0 +1,221 @@
+"""Planning: the object-centric cost, the latent env, the particle filter, CEM / MPPI and the seeds, on
+toy world models whose optima are known."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn as nn
+from tensordict import TensorDict
+
+from worlddp.modules.dynamics import ActionEncoder, ActionEncoderConfig, CDiTConfig
+from worlddp.planning import (
+    PARTICLES,
+    PLAN,
+    PLAN_COST,
+    SUBGOALS,
+    CEMPlanner,
+    MPPIPlanner,
+    ObjectCentricCost,
+    ParticleFilterPlanner,
+    PlannerConfig,
+    make_planner,
+    planning_start,
+    select_targets,
+)
+from worlddp.planning.latent_env import COST, HISTORY, LatentEnv
+from worlddp.planning.seeds import (
+    POSITION_PER_UNIT,
+    WORKSPACE,
+    KeypointSeeds,
+    latin_hypercube,
+)
+
+
+class ToyDynamics(nn.Module):
+    """Moves the first object slot by effect(latent action); robot and background stay put."""
+
+    def __init__(self, slot_dim: int, latent_dim: int, effect):
+        super().__init__()
+        self.cfg = CDiTConfig(num_slots=3, slot_dim=slot_dim, latent_dim=latent_dim, max_context=1)
+        self.effect = effect
+
+    def rollout(self, history, latents, gaps):
+        nxt = history[:, -1:].clone()
+        nxt[:, 0, 2] += self.effect(latents[:, 0])
+        return nxt
+
+
+def toy_start(goal_offset: torch.Tensor, batch=()) -> TensorDict:
+    d = goal_offset.shape[-1]
+    slots = torch.zeros(*batch, 1, 3, d)
+    goal = torch.zeros(*batch, 3, d)
+    goal[..., 2, :] = goal_offset
+    mask, ref = select_targets(slots[..., -1, :, :], goal, "all")
+    return planning_start(slots, goal, mask, ref)
+
+
+def linear_env() -> LatentEnv:
+    return LatentEnv(ToyDynamics(4, 4, lambda a: 0.5 * a), num_objects=1, latent_dim=4)
+
+
+GOAL = torch.tensor([2.0, -1.0, 1.5, 0.5])
+
+
+def test_pf_and_cem_reach_the_optimum_of_a_quadratic_cost_far_below_random_sampling():
+    env = linear_env()
+    start = toy_start(GOAL)
+    torch.manual_seed(0)
+    random = torch.randn(1, 20 * 200, 3, 4)  # the same budget of random sequences
+    returns, _ = ParticleFilterPlanner(env, 3, 1, 4000, 1).evaluate(start.unsqueeze(0), random)
+    random_costs = (GOAL.pow(2).mean() - returns).squeeze(0)
+    for planner in (ParticleFilterPlanner(env, 3, 20, 200, 10, sigma=0.5), CEMPlanner(env, 3, 20, 200, 10)):
+        out = planner(start.clone())
+        assert out[PLAN_COST].item() < 0.02 * random_costs.mean().item(), type(planner).__name__
+        assert out[PLAN_COST].item() < 0.2 * random_costs.min().item(), type(planner).__name__
+
+
+def test_the_particle_filter_keeps_both_optima_of_a_two_mode_problem():
+    # the object moves by a^2: reaching +1 takes a = +1 or a = -1, equally good
+    env = LatentEnv(ToyDynamics(1, 1, lambda a: a.pow(2)), num_objects=1, latent_dim=1)
+    start = toy_start(torch.tensor([1.0]))
+    start.set("init_means", torch.linspace(-2, 2, 10).reshape(10, 1, 1))  # seeds spread over the space
+    torch.manual_seed(0)
+    out = ParticleFilterPlanner(env, planning_horizon=1, optim_steps=8, num_candidates=200, top_k=10, sigma=0.2)(start)
+    particles = out[PARTICLES].flatten()
+    assert (particles.abs() - 1).abs().max() < 0.1, particles
+    assert (particles > 0).any() and (particles < 0).any(), f"one mode was lost: {particles}"
+
+
+def test_cem_and_mppi_take_the_same_steps_as_torchrls_planners():
+    from torchrl.modules import CEMPlanner as TorchRLCEM
+    from torchrl.modules import MPPIPlanner as TorchRLMPPI
+
+    class ReturnAsAdvantage(nn.Module):
+        def forward(self, td):
+            reward = td["next", "reward"]  # (*B, K, T, 1)
+            return td.set("advantage", reward.flip(-2).cumsum(-2).flip(-2))  # reward-to-go
+
+    env = linear_env()
+    for batch in ((), (3,)):
+        start = toy_start(GOAL.expand(*batch, 4), batch)
+        torch.manual_seed(5)
+        expected = TorchRLCEM(env, 3, 4, 32, 5)(start.clone())["action"]
+        torch.manual_seed(5)
+        assert torch.allclose(CEMPlanner(env, 3, 4, 32, 5)(start.clone())["action"], expected, atol=1e-6)
+        torch.manual_seed(5)
+        expected = TorchRLMPPI(env, ReturnAsAdvantage(), 2.0, 3, 4, 32, 5)(start.clone())["action"]
+        torch.manual_seed(5)
+        assert torch.allclose(MPPIPlanner(env, 3, 4, 32, 5, temperature=2.0)(start.clone())["action"], expected, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["pf", "cem", "mppi"])
+def test_subgoals_and_cost_are_those_of_the_returned_sequence(name):
+    env = linear_env()
+    start = toy_start(GOAL.expand(2, 4), (2,))
+    planner = make_planner(PlannerConfig(name=name, planning_horizon=3, num_candidates=64, top_k=4, optim_steps=3), env)
+    out = planner(start.clone())
+    assert out[PLAN].shape == (2, 3, 4) and out[SUBGOALS].shape == (2, 3, 3, 4) and out[PLAN_COST].shape == (2, 1)
+    assert torch.equal(out["action"], out[PLAN][:, 0])
+    td = start.clone()
+    for t in range(3):  # replay the plan step by step
+        td = env.step(td.set("action", out[PLAN][:, t]))["next"]
+        assert torch.allclose(td[HISTORY][:, -1], out[SUBGOALS][:, t], atol=1e-6)
+    assert torch.allclose(td[COST], out[PLAN_COST], atol=1e-6)
+
+
+def test_contact_term_rewards_touching_the_target_and_telescopes_with_the_running_maximum():
+    class Touch(nn.Module):  # logits: high for object 0 when its slot's first coordinate is above 1
+        def forward(self, flat):
+            slots = flat.reshape(-1, 4, 2)
+            return torch.stack([8 * (slots[:, 2, 0] - 1), torch.full_like(slots[:, 2, 0], -8.0)], dim=-1)
+
+    def effect(a):
+        return a
+
+    dyn = ToyDynamics(2, 2, effect)
+    dyn.cfg = CDiTConfig(num_slots=4, slot_dim=2, latent_dim=2, max_context=1)
+    cost = ObjectCentricCost(Touch(), lambda s: s.flatten(-2), lambda_plan=1.0)
+    env = LatentEnv(dyn, num_objects=2, cost=cost, latent_dim=2)
+    slots, goal = torch.zeros(1, 1, 4, 2), torch.zeros(1, 4, 2)
+    mask, ref = select_targets(slots[:, -1], goal, 0)
+    assert mask.tolist() == [[0, 0, 1, 0]] and ref.tolist() == [[1, 0]]
+    start = planning_start(slots, goal, mask, ref)
+    # out to x=2 (contact) and back: the slot ends where it started, but the contact was made
+    there_and_back = torch.tensor([[[2.0, 0.0], [-2.0, 0.0]]])
+    stay = torch.zeros(1, 2, 2)
+    costs = {}
+    for name, actions in (("touch", there_and_back), ("stay", stay)):
+        td, total = start.clone(), 0.0
+        for t in range(2):
+            td = env.step(td.set("action", actions[:, t]))
+            total += td["next", "reward"].item()
+            td = td["next"]
+        costs[name] = td[COST].item()
+        first = env.cost(slots[:, -1], start["contact_max"], goal, mask, ref).item()
+        assert total == pytest.approx(first - costs[name], abs=1e-5)
+    assert costs["touch"] < costs["stay"]
+    assert td["contact_max"].shape == (1, 2)
+
+
+def test_target_selection():
+    start = torch.zeros(4, 8)[None].expand(2, 4, 8).clone()
+    goal = start.clone()
+    goal[0, 3] += 1.0  # object 1 moves in the first pair
+    goal[1, 2] += 1.0  # object 0 in the second
+    mask, ref = select_targets(start, goal, "most_changed")
+    assert ref.tolist() == [[0, 1], [1, 0]] and mask.tolist() == [[0, 0, 0, 1], [0, 0, 1, 0]]
+    assert select_targets(start, goal, [0, 1])[1].tolist() == [[1, 1], [1, 1]]
+    with pytest.raises(ValueError, match="object indices in 0..1"):
+        select_targets(start, goal, 2)
+    with pytest.raises(ValueError, match="'all', 'most_changed'"):
+        select_targets(start, goal, "biggest")
+
+
+def test_keypoint_seeds_cover_the_workspace_and_lead_the_end_effector_to_their_keypoints():
+    torch.manual_seed(0)
+    low, high = torch.tensor(WORKSPACE[0]), torch.tensor(WORKSPACE[1])
+    points = latin_hypercube(10, low, high)
+    assert ((points >= low) & (points <= high)).all()
+    strata = ((points - low) / (high - low) * 10).floor()  # one point per tenth of every axis
+    assert all(sorted(strata[:, axis].tolist()) == list(range(10)) for axis in range(3))
+    encoder = ActionEncoder(ActionEncoderConfig(hidden=32, depth=1, heads=2))
+    seeds = KeypointSeeds(encoder, num_seeds=10, horizon=3, gap=30)
+    ee = torch.tensor([[0.4, 0.0, 0.2], [0.3, 0.1, 0.25]])
+    torch.manual_seed(1)
+    chunks = seeds.raw_chunks(ee)  # (2, 10, 3, 30, 5)
+    torch.manual_seed(1)
+    keypoints = latin_hypercube(10, low, high, (2,))
+    reached = ee[:, None] + chunks[..., :3].sum((2, 3)) * POSITION_PER_UNIT
+    assert torch.allclose(reached, keypoints, atol=1e-5)
+    assert set(chunks[..., 4].unique().tolist()) <= {-1.0, 1.0} and chunks[..., 3].abs().max() <= 1
+    assert seeds(ee).shape == (2, 10, 3, 32)
+
+
+def test_planner_config_checks_and_seed_shape_errors():
+    with pytest.raises(ValueError, match="not one of"):
+        PlannerConfig(name="gd")
+    with pytest.raises(ValueError, match="top_k=700"):
+        PlannerConfig(top_k=700)
+    start = toy_start(GOAL).set("init_means", torch.zeros(10, 2, 4))
+    with pytest.raises(ValueError, match="T=3"):
+        ParticleFilterPlanner(linear_env(), 3, 1, 16, 4)(start)
+
+
+def test_plan_recipe_swaps_the_planner_by_config(tiny_runs, tmp_path):
+    import json
+
+    from .conftest import run_script
+
+    for name in ("pf", "cem", "mppi"):
+        result = run_script(
+            "recipes/plan.py", f"dynamics_run={tiny_runs.dynamics}", f"contact_run={tiny_runs.contact}", f"planner={name}",
+            "planner.num_candidates=16", "planner.optim_steps=2", "offset=6", f"hydra.run.dir={tmp_path / name}",
+        )
+        assert result.returncode == 0, result.stderr[-3000:]
+        metrics = json.loads((tmp_path / name / "plan.json").read_text())
+        assert metrics["planner"] == name and metrics["num_candidates"] == 16 and metrics["planning_horizon"] == 3
+        assert metrics["plan_seconds"] > 0 and metrics["plan_cost"] == metrics["plan_cost"]  # timed, not nan
+        assert (tmp_path / name / "plan.png").stat().st_size > 1000
+    wrong = run_script("recipes/plan.py", f"dynamics_run={tiny_runs.dynamics}", "task=cube-triple", f"hydra.run.dir={tmp_path / 'x'}")
+    assert wrong.returncode != 0 and "pass task=cube-single" in wrong.stderr

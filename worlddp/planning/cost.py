@@ -1,0 +1,94 @@
+"""The object-centric planning cost (paper Section 3.3) and the choice of its target objects.
+
+C(s, c) = MSE(target object slots of s, the goal's) + lambda_plan * CE(c, c_ref), where c is the running
+maximum over the imagined trajectory of the contact head's per-object probabilities and c_ref the
+(multi-)hot reference of the target objects. Slots 0 and 1 are the robot and the background; object i
+is slot 2 + i. The CE is the per-object binary cross-entropy, averaged over objects: contact with the
+target is rewarded and contact with any other object penalised.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+import torch.nn as nn
+
+FIRST_OBJECT_SLOT = 2  # slot 0: robot, slot 1: background
+PROB_EPS = 1e-4  # contact probabilities are clamped to [eps, 1 - eps] inside the log
+
+
+def object_slot_cost(slots: torch.Tensor, goal: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean squared distance of the masked slots to the goal's: (..., N, d) -> (..., 1)."""
+    per_slot = (slots - goal).pow(2).mean(-1)  # (..., N)
+    return ((per_slot * mask).sum(-1) / mask.sum(-1).clamp(min=1)).unsqueeze(-1)
+
+
+def contact_cross_entropy(contact: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of contact probabilities (..., O) against the reference (..., O) -> (..., 1)."""
+    p = contact.clamp(PROB_EPS, 1 - PROB_EPS)
+    return -(reference * p.log() + (1 - reference) * (1 - p).log()).mean(-1, keepdim=True)
+
+
+class ObjectCentricCost(nn.Module):
+    """Terminal cost of an imagined state: ``forward(slots, contact_max, goal, target_mask, contact_ref)``.
+
+    Args:
+        contact_head: maps contact inputs to per-object logits (``None``: no contact term, the paper's
+            "w/o CP" ablation).
+        contact_input: maps slots (..., N, d) to the head's input (e.g. flattened slots).
+        lambda_plan: weight of the contact term.
+    """
+
+    def __init__(self, contact_head: nn.Module | None = None, contact_input: Callable | None = None, lambda_plan: float = 0.1):
+        super().__init__()
+        if contact_head is not None and contact_input is None:
+            raise ValueError("a contact head needs its contact_input (slots -> head input)")
+        self.contact_head, self.contact_input, self.lambda_plan = contact_head, contact_input, float(lambda_plan)
+
+    @property
+    def uses_contact(self) -> bool:
+        return self.contact_head is not None and self.lambda_plan != 0.0
+
+    def contact_probs(self, slots: torch.Tensor) -> torch.Tensor:
+        """(..., N, d) -> (..., O) contact probabilities of one imagined frame."""
+        lead = slots.shape[:-2]
+        inputs = self.contact_input(slots.reshape(-1, *slots.shape[-2:]))
+        return torch.sigmoid(self.contact_head(inputs)).reshape(*lead, -1)
+
+    def forward(self, slots, contact_max, goal, target_mask, contact_ref) -> torch.Tensor:
+        cost = object_slot_cost(slots, goal, target_mask)
+        if self.uses_contact:
+            cost = cost + self.lambda_plan * contact_cross_entropy(contact_max, contact_ref)
+        return cost
+
+
+TargetChoice = str | int | Sequence[int]  # "all", "most_changed", an object index or a list of them
+
+
+def most_changed_object(start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """Index of the object whose slot moves most between start and goal: (..., N, d) -> (...,) long."""
+    delta = (goal - start)[..., FIRST_OBJECT_SLOT:, :].pow(2).sum(-1)  # (..., O)
+    return delta.argmax(-1)
+
+
+def select_targets(start: torch.Tensor, goal: torch.Tensor, target: TargetChoice) -> tuple[torch.Tensor, torch.Tensor]:
+    """The cost's ``target_mask`` (..., N) and ``contact_ref`` (..., O) for start/goal slots (..., N, d).
+
+    ``target``: ``"all"`` objects, ``"most_changed"`` (the object with the largest slot change, used for
+    scene-direct), an object index, or a list of indices (e.g. the two buttons of scene-composite).
+    """
+    lead, n = start.shape[:-2], start.shape[-2]
+    num_objects = n - FIRST_OBJECT_SLOT
+    ref = torch.zeros(*lead, num_objects, device=start.device)
+    if target == "all":
+        ref.fill_(1.0)
+    elif target == "most_changed":
+        ref.scatter_(-1, most_changed_object(start, goal).unsqueeze(-1), 1.0)
+    else:
+        chosen = [target] if isinstance(target, int) else list(target)
+        if isinstance(target, str) or not chosen or any(not 0 <= i < num_objects for i in chosen):
+            raise ValueError(f"target={target!r}: use 'all', 'most_changed' or object indices in 0..{num_objects - 1}")
+        ref[..., chosen] = 1.0
+    mask = torch.cat([torch.zeros(*lead, FIRST_OBJECT_SLOT, device=start.device), ref], dim=-1)  # (..., N)
+    return mask, ref

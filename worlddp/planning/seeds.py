@@ -1,0 +1,60 @@
+"""Particle-filter seeds (paper Section 3.3): straight end-effector paths to keypoints that cover the
+workspace, with random yaw and gripper commands, encoded into latent action sequences.
+
+For each of M keypoints (a Latin-hypercube sample of the workspace box, so every axis is covered
+evenly) the path from the end effector is split into T equal legs; leg t becomes a chunk of ``gap``
+raw actions, each moving 1/gap of the leg (OGBench's actions are position deltas of at most 5 cm per
+step) with one random yaw rate and gripper command, and the action encoder turns it into the latent
+action of step t.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+from worlddp.modules.dynamics import ActionEncoder
+
+# OGBench manipspace: the end effector is clipped to this box (metres) and action units are scaled
+# by (0.05 m, 0.05 m, 0.05 m, 0.3 rad, 1.0) per step (ogbench/manipspace/envs/manipspace_env.py).
+WORKSPACE = ((0.25, -0.35, 0.02), (0.6, 0.35, 0.35))
+POSITION_PER_UNIT = 0.05
+
+
+def latin_hypercube(n: int, low: torch.Tensor, high: torch.Tensor, batch: tuple[int, ...] = ()) -> torch.Tensor:
+    """n points (*batch, n, D) in the box, one in each of the n strata of every axis."""
+    d = low.shape[-1]
+    strata = torch.argsort(torch.rand(*batch, d, n, device=low.device), dim=-1).transpose(-1, -2).float()  # (*batch, n, D)
+    return low + (strata + torch.rand(*batch, n, d, device=low.device)) / n * (high - low)
+
+
+class KeypointSeeds(nn.Module):
+    """``forward(ee_pos (*B, 3)) -> (*B, num_seeds, horizon, latent_dim)`` initial particle means."""
+
+    def __init__(self, action_encoder: ActionEncoder, num_seeds: int, horizon: int, gap: int, workspace=WORKSPACE):
+        super().__init__()
+        if gap > action_encoder.cfg.max_len:
+            raise ValueError(f"gap={gap} env steps per latent action exceeds the action encoder's max_len={action_encoder.cfg.max_len}")
+        self.encoder, self.num_seeds, self.horizon, self.gap = action_encoder, num_seeds, horizon, gap
+        self.register_buffer("low", torch.tensor(workspace[0]))
+        self.register_buffer("high", torch.tensor(workspace[1]))
+
+    def raw_chunks(self, ee_pos: torch.Tensor) -> torch.Tensor:
+        """The raw action chunks (*B, M, T, gap, 5) of the seed paths."""
+        batch, m, t = ee_pos.shape[:-1], self.num_seeds, self.horizon
+        keypoints = latin_hypercube(m, self.low, self.high, batch)  # (*B, M, 3)
+        leg = (keypoints - ee_pos.unsqueeze(-2)) / t  # (*B, M, 3): every leg of a path is the same
+        move = (leg / (self.gap * POSITION_PER_UNIT)).clamp(-1, 1)  # per-step action units
+        move = move[..., None, None, :].expand(*batch, m, t, self.gap, 3)
+        dev = ee_pos.device
+        yaw = (2 * torch.rand(*batch, m, t, 1, 1, device=dev) - 1).expand(*batch, m, t, self.gap, 1)
+        grip = torch.where(torch.rand(*batch, m, t, 1, 1, device=dev) < 0.5, -1.0, 1.0).expand(*batch, m, t, self.gap, 1)
+        return torch.cat([move, yaw, grip], dim=-1)
+
+    def forward(self, ee_pos: torch.Tensor) -> torch.Tensor:
+        chunks = self.raw_chunks(ee_pos)
+        flat = chunks.reshape(-1, self.gap, chunks.shape[-1])  # (B*M*T, gap, 5)
+        lengths = torch.full((flat.shape[0],), self.gap, dtype=torch.long, device=flat.device)
+        with torch.no_grad():
+            latents = self.encoder(flat, lengths)
+        return latents.reshape(*chunks.shape[:-2], -1)
