@@ -20,7 +20,12 @@ from torchrl.modules import CEMPlanner as TorchRLCEM
 
 from worlddp.envs import get_task
 from worlddp.modules.dynamics import CDiT, CDiTConfig, ContactHead, ContactHeadConfig
-from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner, planning_start, select_targets
+from worlddp.planning import (
+    ObjectCentricCost,
+    ParticleFilterPlanner,
+    planning_start,
+    select_targets,
+)
 from worlddp.planning.latent_env import LatentEnv
 
 SLOTS = {"cube-single": (3, 64), "cube-triple": (5, 128)}

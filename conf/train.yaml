@@ -2,12 +2,13 @@
 defaults:
   - backbone: pixels
   - oce: cube-single
+  - policy: dp40
   - _self_
 
-stage: oce            # oce | dynamics | contact (policy arrives with its issue)
+stage: oce            # oce | dynamics | contact | policy
 data: ???             # a play dataset directory
 rendition: 64px-fast  # stage=oce: which rendition's features to train on
-slots: null           # stage=dynamics|contact: the slot cache (DIR/slots/NAME, written by recipes/encode.py)
+slots: null           # stage=dynamics|contact|policy: the slot cache (DIR/slots/NAME, written by recipes/encode.py)
 batch_size: 32        # paper: 64
 resume: false         # continue the run in hydra.run.dir from its last.pt
 threads: 1            # torch threads; 2 on an otherwise idle 2-core machine (big matmuls), 1 beside workers

@@ -2,6 +2,7 @@
 
     python recipes/train.py stage=oce data=data/cube-single rendition=64px-fast backbone=pixels
     python recipes/train.py stage=dynamics data=data/cube-single slots=NAME train.lr=1e-4 train.final_lr=1e-7
+    python recipes/train.py stage=policy data=data/cube-single slots=NAME train.lr=1e-4 train.weight_decay=1e-6 batch_size=48
     python recipes/train.py stage=oce data=... hydra.run.dir=RUN resume=true   # continue RUN bit-for-bit
 """
 
@@ -16,15 +17,16 @@ from omegaconf import DictConfig
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.train.oce_stage import train_oce
+from worlddp.train.policy_stage import train_policy
 from worlddp.train.world_model_stage import train_contact, train_dynamics
 
-STAGES = {"oce": train_oce, "dynamics": train_dynamics, "contact": train_contact}
+STAGES = {"oce": train_oce, "dynamics": train_dynamics, "contact": train_contact, "policy": train_policy}
 
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     if cfg.stage not in STAGES:
-        raise ValueError(f"stage={cfg.stage!r} is not available yet; stages: {', '.join(STAGES)}")
+        raise ValueError(f"stage={cfg.stage!r} is not one of {', '.join(STAGES)}")
     torch.set_num_threads(cfg.threads)
     torch.set_flush_denormal(True)  # saturated masks otherwise slow the CPU down ~5x
     metrics = STAGES[cfg.stage](cfg, Path(HydraConfig.get().runtime.output_dir))

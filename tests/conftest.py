@@ -42,6 +42,7 @@ class TinyRuns:
     oce: Path
     dynamics: Path
     contact: Path
+    policy: Path  # an 8-step diffusion policy
 
 
 @pytest.fixture(scope="session")
@@ -72,4 +73,8 @@ def tiny_runs(tmp_path_factory) -> TinyRuns:
         "action_encoder.hidden=32", "action_encoder.depth=1", "action_encoder.heads=2", f"hydra.run.dir={tmp / 'dyn'}",
     ))
     check(run_script("recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", *small, f"hydra.run.dir={tmp / 'contact'}"))
-    return TinyRuns(root, name, tmp / "oce", tmp / "dyn", tmp / "contact")
+    check(run_script(
+        "recipes/train.py", "stage=policy", f"data={root}", f"slots={name}", *small, "policy.horizon=8", "policy.hidden=32",
+        "policy.depth=1", f"hydra.run.dir={tmp / 'policy'}",
+    ))
+    return TinyRuns(root, name, tmp / "oce", tmp / "dyn", tmp / "contact", tmp / "policy")

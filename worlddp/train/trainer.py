@@ -79,6 +79,8 @@ class Trainer:
         generator: the sampling generator (saved in checkpoints so that resumed runs see the same batches).
         out_dir: where ``last.pt`` and the logs go.
         evaluate: optional ``evaluate(step) -> dict`` of scalars, every ``eval_every`` steps and at the end.
+        after_step: optional ``after_step(model)`` after each optimiser step (e.g. an EMA update; its state
+            must live in the model's state dict to survive a resume).
     """
 
     def __init__(
@@ -91,8 +93,10 @@ class Trainer:
         out_dir: str | Path,
         logger=None,
         evaluate: Callable[[int], dict] | None = None,
+        after_step: Callable[[nn.Module], None] | None = None,
     ):
         self.model, self.loss_fn, self.sample, self.generator = model, loss_fn, sample, generator
+        self.after_step = after_step
         self.cfg, self.out_dir, self.logger, self.evaluate = cfg, Path(out_dir), logger, evaluate
         params = [p for p in model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.AdamW(params, lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
@@ -164,6 +168,8 @@ class Trainer:
                 nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
             self.optimizer.step()
             self.scheduler.step()
+            if self.after_step is not None:
+                self.after_step(self.model)
             self.step += 1
             bar.update(1)
             if self.step % self.cfg.log_every == 0 or self.step == self.cfg.steps:

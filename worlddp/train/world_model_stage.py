@@ -71,7 +71,7 @@ def open_loop_errors(model: WorldModel, windows: list, horizons: tuple[int, ...]
     }
 
 
-def _open(cfg: DictConfig) -> tuple[PlayData, dict]:
+def open_slot_data(cfg: DictConfig) -> tuple[PlayData, dict]:
     data = PlayData(cfg.data)
     if not cfg.slots:
         caches = sorted(p.name for p in (Path(cfg.data) / SLOT_DIR).glob("*")) if (Path(cfg.data) / SLOT_DIR).exists() else []
@@ -86,7 +86,7 @@ def fixed_batches(buffer, seed: int) -> list:
     return [buffer.sample() for _ in range(VAL_BATCHES)]
 
 
-def _finish(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, extra: dict) -> dict:
+def finish_run(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, extra: dict) -> dict:
     metrics = trainer.fit(resume=cfg.resume)
     result = {"stage": stage, "steps": trainer.step, **extra, **metrics}
     (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
@@ -127,7 +127,7 @@ def build_contact_head(cfg: DictConfig, in_dim: int, num_objects: int) -> Contac
 
 
 def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
-    data, slot_card = _open(cfg)
+    data, slot_card = open_slot_data(cfg)
     dyn = cfg.dynamics
     model = build_world_model(cfg, slot_card)
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
@@ -146,7 +146,7 @@ def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
 
     logger = make_logger(cfg.logger.backend, out_dir, "dynamics", cfg.logger.mode)
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
-    return _finish(trainer, cfg, out_dir, "dynamics", {"task": data.task, "slots": cfg.slots, "val_windows": VAL_BATCHES * cfg.batch_size})
+    return finish_run(trainer, cfg, out_dir, "dynamics", {"task": data.task, "slots": cfg.slots, "val_windows": VAL_BATCHES * cfg.batch_size})
 
 
 def auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
@@ -166,7 +166,7 @@ def contact_aurocs(head: ContactHead, inputs, frames: list, objects: tuple[str, 
 
 
 def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
-    data, slot_card = _open(cfg)
+    data, slot_card = open_slot_data(cfg)
     objects = get_task(data.task).objects
     inputs, in_dim = contact_inputs(cfg, slot_card)
     model = build_contact_head(cfg, in_dim, len(objects))
@@ -185,4 +185,4 @@ def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
 
     logger = make_logger(cfg.logger.backend, out_dir, "contact", cfg.logger.mode)
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
-    return _finish(trainer, cfg, out_dir, "contact", {"task": data.task, "slots": cfg.slots, "val_frames": VAL_BATCHES * cfg.batch_size})
+    return finish_run(trainer, cfg, out_dir, "contact", {"task": data.task, "slots": cfg.slots, "val_frames": VAL_BATCHES * cfg.batch_size})

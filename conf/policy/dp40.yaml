@@ -1,0 +1,9 @@
+# The paper's goal-conditioned diffusion policy (DP40): depth 8, 4 heads, hidden 256, 40-step chunks.
+horizon: 40           # 100 for DP100
+hidden: 256
+depth: 8
+heads: 4
+dropout: 0.3          # attention dropout (Chi et al.'s transformer configs)
+train_steps: 100      # DDPM steps, squared-cosine schedule
+inference_steps: 10   # DDIM steps at sampling time
+ema_decay: 0.9999     # max EMA decay (warm-up power 0.75); the EMA weights sample in eval

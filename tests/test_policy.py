@@ -1,0 +1,129 @@
+"""The goal-conditioned diffusion policy: model, schedule, normaliser, checkpoints, the chunk executor
+under TorchRL rollouts and collectors, and the DP baseline recipe."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+import torch.nn as nn
+
+from worlddp.modules.diffusion import (
+    DiffusionPolicy,
+    DiffusionPolicyConfig,
+    NoiseSchedule,
+    Normalizer,
+)
+
+from .conftest import run_script
+
+
+def tiny_policy(num_slots=3, slot_dim=8, horizon=8) -> DiffusionPolicy:
+    return DiffusionPolicy(DiffusionPolicyConfig(num_slots=num_slots, slot_dim=slot_dim, horizon=horizon, hidden=32, depth=2, heads=4))
+
+
+@pytest.mark.parametrize("num_slots, slot_dim", [(3, 64), (5, 128), (7, 1024)])
+def test_shapes_for_the_three_task_slot_sizes(num_slots, slot_dim):
+    policy = tiny_policy(num_slots, slot_dim, horizon=40)
+    context = torch.randn(2, 2 * num_slots * slot_dim + 6)
+    assert policy.cfg.context_dim == context.shape[1]
+    assert policy.net(torch.randn(2, 40, 5), torch.tensor([0, 99]), context).shape == (2, 40, 5)
+    assert policy.eval().sample(context, steps=2).shape == (2, 40, 5)
+    assert policy.loss(context, torch.rand(2, 40, 5) * 2 - 1).dim() == 0
+
+
+class OracleNoise(nn.Module):
+    """Predicts exactly the noise that separates its input from a known clean sample."""
+
+    def __init__(self, clean: torch.Tensor, schedule: NoiseSchedule):
+        super().__init__()
+        self.clean, self.schedule = clean, schedule
+
+    def forward(self, noisy, t, context):
+        a = self.schedule.alphas_cumprod[t].reshape(-1, 1, 1)
+        return (noisy - a.sqrt() * self.clean) / (1 - a).sqrt()
+
+
+@pytest.mark.parametrize("steps", [1, 10])
+def test_ddim_with_the_true_noise_returns_the_clean_sample(steps):
+    policy = tiny_policy().eval()
+    clean = torch.rand(3, 8, 5) * 1.6 - 0.8
+    policy.ema = OracleNoise(clean, policy.schedule)
+    sampled = policy.sample(torch.zeros(3, policy.cfg.context_dim), steps=steps)
+    assert torch.allclose(sampled, clean, atol=5e-4)  # float32: at t=99 sqrt(alpha_bar) is ~5e-4
+    assert policy.schedule.timesteps(1) == [99] and policy.schedule.timesteps(10)[-1] == 0
+    with pytest.raises(ValueError, match="1..100"):
+        policy.schedule.timesteps(101)
+
+
+def test_normaliser_round_trips_and_maps_the_training_range_to_minus_one_one():
+    norm = Normalizer(context_dim=4)
+    actions = torch.randn(100, 5) * torch.tensor([0.1, 0.5, 1.0, 0.2, 1.0])
+    actions[:, 4] = 1.0  # a constant dimension keeps the default range
+    contexts = torch.randn(100, 4) * 3 + 1
+    norm.fit(actions, contexts)
+    scaled = norm.actions(actions)
+    assert torch.allclose(scaled[:, :4].amin(0), -torch.ones(4)) and torch.allclose(scaled[:, :4].amax(0), torch.ones(4))
+    assert torch.allclose(norm.unactions(scaled), actions, atol=1e-6)
+    assert torch.allclose(norm.context(contexts).mean(0), torch.zeros(4), atol=1e-5)
+
+
+def test_a_checkpoint_reloads_to_identical_samples_for_the_same_seed(tmp_path):
+    policy = tiny_policy()
+    policy.normalizer.fit(torch.rand(50, 5), torch.randn(50, policy.cfg.context_dim))
+    for _ in range(3):  # EMA away from the live weights
+        for p in policy.net.parameters():
+            p.data.add_(0.1 * torch.randn_like(p))
+        policy.update_ema()
+    torch.save(policy.state_dict(), tmp_path / "policy.pt")
+    reloaded = tiny_policy()
+    reloaded.load_state_dict(torch.load(tmp_path / "policy.pt"))
+    context = torch.randn(4, policy.cfg.context_dim)
+    first = policy.eval().sample(context, generator=torch.Generator().manual_seed(3))
+    again = reloaded.eval().sample(context, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(first, again)
+    assert not torch.equal(first, policy.train().sample(context, generator=torch.Generator().manual_seed(3))), "eval samples with the EMA"
+
+
+def test_executor_plays_chunks_under_rollout_and_a_collector(tiny_runs):
+    from torchrl.collectors import Collector
+
+    from worlddp.envs import make_env
+    from worlddp.policy import ChunkExecutor, load_trained_policy
+    from worlddp.policy.executor import STEP
+
+    trained = load_trained_policy(tiny_runs.policy)
+    assert (trained.image_size, trained.look, trained.policy.cfg.horizon) == (32, "fast", 8)
+    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=3)
+
+    def make():
+        env = make_env("cube-single", image_size=32, look="fast", seed=0, budget=7, render_masks=False)
+        env.append_transform(executor.primer())
+        return env
+
+    env = make()
+    rollout = env.rollout(7, executor)
+    assert rollout[STEP].flatten().tolist() == [1, 2, 3, 1, 2, 3, 1]
+    assert rollout["action"].abs().max() <= 1
+    collector = Collector(make, executor, frames_per_batch=10, total_frames=20)
+    batches = list(collector)
+    collector.shutdown()
+    steps = torch.cat([b[STEP].flatten() for b in batches]).tolist()
+    assert steps[:10] == [1, 2, 3, 1, 2, 3, 1, 1, 2, 3], "the state restarts with each episode (budget 7)"
+    with pytest.raises(ValueError, match="replan_every=9"):
+        ChunkExecutor(trained.policy, trained.encoder, replan_every=9)
+
+
+def test_policy_training_reports_chunk_errors_and_the_dp_recipe_evaluates(tiny_runs, tmp_path):
+    metrics = json.loads((tiny_runs.policy / "metrics.json").read_text())
+    assert metrics["horizon"] == 8 and {"chunk_mse", "zero_mse", "mean_mse", "ratio_to_zero", "ratio_to_mean"} <= set(metrics)
+    result = run_script(
+        "recipes/evaluate.py", "method=dp", f"policy_run={tiny_runs.policy}", "suite=test", "episodes=2", "budget=5",
+        f"hydra.run.dir={tmp_path / 'eval'}",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    out = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert out["episodes"] == 2 and [r["steps"] for r in out["per_episode"]] == [5, 5]
+    assert [r["episode"] for r in out["per_episode"]] == [0, 1]
+    assert "| success |" in (tmp_path / "eval" / "results.md").read_text()
