@@ -1,0 +1,50 @@
+"""Diffusion-policy latency per action chunk at the paper's size (depth 8, 4 heads, hidden 256, 40-step
+chunks), DDIM with 10 steps (and the 100-step DDPM count for comparison), batch 1, side by side for the
+three tasks' slot sizes.
+
+    python benchmarks/policy.py [--threads 1] [--repeats 5]
+
+Prints milliseconds per chunk (median of ``repeats``, EMA weights, random initialisation: the time does
+not depend on the weights) and the DDIM-100 / DDIM-10 ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+
+from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
+
+SLOTS = {"cube-single": (3, 64), "cube-triple": (5, 128), "scene": (7, 1024)}
+
+
+def ms_per_chunk(num_slots: int, slot_dim: int, steps: int, repeats: int) -> float:
+    policy = DiffusionPolicy(DiffusionPolicyConfig(num_slots=num_slots, slot_dim=slot_dim)).eval()
+    context = torch.randn(1, policy.cfg.context_dim)
+    policy.sample(context, steps)  # warm-up
+    times = []
+    for _ in range(repeats):
+        began = time.perf_counter()
+        policy.sample(context, steps)
+        times.append(1e3 * (time.perf_counter() - began))
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"| task | slots x dim | DDIM-10 ms / chunk | 100 steps ms / chunk | ratio |   ({args.threads} thread(s), batch 1)")
+    print("|---|---|---|---|---|")
+    for task, (n, d) in SLOTS.items():
+        fast, slow = ms_per_chunk(n, d, 10, args.repeats), ms_per_chunk(n, d, 100, max(1, args.repeats // 2))
+        print(f"| {task} | {n} x {d} | {fast:.0f} | {slow:.0f} | {slow / fast:.1f}x |")
+
+
+if __name__ == "__main__":
+    main()
