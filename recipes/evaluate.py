@@ -1,6 +1,9 @@
-"""Evaluate a method over an episode suite and write metrics.json and results.md.
+"""Evaluate a method over an episode suite: metrics.json, results.md and episode GIFs in the run dir.
 
-    python recipes/evaluate.py method=dp policy_run=runs/policy suite=play episodes=50
+    python recipes/evaluate.py task=cube-single method=worlddp planner=pf policy_run=runs/policy \
+        dynamics_run=runs/dynamics contact_run=runs/contact
+    python recipes/evaluate.py task=cube-single method=dp policy_run=runs/policy suite=play
+    python recipes/evaluate.py -m method=worlddp,dp planner=pf,cem ...     # then recipes/report.py
 """
 
 from __future__ import annotations
@@ -14,14 +17,10 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from worlddp.eval.dp_baseline import evaluate_dp
-
-METHODS = {"dp": evaluate_dp}
-
-
-def results_table(metrics: dict) -> str:
-    rows = [f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |" for k, v in metrics.items() if k != "per_episode"]
-    return "\n".join(["| metric | value |", "|---|---|", *rows]) + "\n"
+from worlddp.envs import get_task
+from worlddp.eval.harness import evaluate_method
+from worlddp.eval.methods import METHODS, episode_suite
+from worlddp.eval.report import results_markdown
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
@@ -30,10 +29,14 @@ def main(cfg: DictConfig) -> dict:
         raise ValueError(f"method={cfg.method!r} is not one of {', '.join(METHODS)}")
     torch.set_num_threads(cfg.threads)
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    metrics = METHODS[cfg.method](cfg, out_dir)
+    method = METHODS[cfg.method](cfg)
+    suite = episode_suite(cfg, cfg.task)
+    budget = cfg.budget or get_task(cfg.task).budget
+    metrics = evaluate_method(method, suite, budget, out_dir, workers=cfg.workers, seed=cfg.seed, videos=cfg.videos)
+    metrics["suite"] = str(cfg.suite)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    (out_dir / "results.md").write_text(results_table(metrics))
-    print(results_table(metrics))
+    (out_dir / "results.md").write_text(results_markdown(metrics))
+    print(results_markdown(metrics))
     return metrics
 
 

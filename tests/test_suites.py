@@ -96,6 +96,9 @@ def test_manifest_round_trip_and_env_resets_in_order(tmp_path):
         assert np.allclose(td[keys.QPOS].numpy(), episode.start.qpos, atol=1e-5)
     assert seen == [0, 1, 2, 0]
     env.close()
+    env = make_env("cube-single", image_size=TEST_IMAGE_SIZE, look="fast", episodes=path, render_masks=False, seed=3, suite_start=1, suite_stride=2)
+    assert [env.reset()[keys.EPISODE_INDEX].item() for _ in range(3)] == [1, 0, 2], "a seeded env starts at its first episode"
+    env.close()
 
 
 def test_reset_into_a_named_episode_and_its_goal_image():

@@ -34,7 +34,10 @@ class OGBenchTask(gym.Env):
         look: ``faithful`` or ``fast`` (no shadows, no multisampling).
         episodes: an ``EpisodeSuite`` or the path of a manifest: resets take its episodes in order
             (cycling), or the one named by ``reset(options={"episode": i})``. None: every reset draws a
-            fresh unsolved episode from the env's seeded generator.
+            fresh unsolved episode from the env's seeded generator. A seeded reset (``set_seed``) goes
+            back to the first episode without using it up.
+        suite_start, suite_stride: resets take episodes start, start + stride, ... (one evaluation
+            worker of several); ``episode_index`` is always the index in the whole suite.
         render_masks: also render ``entity_masks`` (a segmentation pass, ~20 ms per frame on a CPU);
             when False the key holds zeros.
 
@@ -51,7 +54,12 @@ class OGBenchTask(gym.Env):
         look: str = "faithful",
         episodes: EpisodeSuite | str | Path | None = None,
         render_masks: bool = True,
+        suite_start: int = 0,
+        suite_stride: int = 1,
     ):
+        if suite_start < 0 or suite_stride < 1:
+            raise ValueError(f"suite_start={suite_start} must be >= 0 and suite_stride={suite_stride} >= 1")
+        self._suite_start, self._suite_stride = suite_start, suite_stride
         self.task_spec = get_task(task)
         self.sim = self.task_spec.make_simulator(image_size, look)
         if isinstance(episodes, (str, Path)):
@@ -112,7 +120,8 @@ class OGBenchTask(gym.Env):
             if requested is not None:
                 raise ValueError("reset(options={'episode': i}) needs an env made with episodes=MANIFEST")
             return self._resets, sample_unsolved_episode(self.task_spec, self.sim, self.np_random)
-        index = self._resets % len(self.suite) if requested is None else int(requested)
+        position = self._suite_start + self._resets * self._suite_stride
+        index = position % len(self.suite) if requested is None else int(requested)
         if not 0 <= index < len(self.suite):
             raise ValueError(f"episode {index} is out of range: the suite has {len(self.suite)} episodes")
         return index, self.suite[index]
@@ -123,7 +132,7 @@ class OGBenchTask(gym.Env):
             self.np_random = task_rng(self.task_spec.name, seed)
             self._resets = 0
         self._episode_index, self.episode = self._next_episode(options)
-        self._resets += 1
+        self._resets = 0 if seed is not None else self._resets + 1
         sim = self.sim
         sim.set_state(self.episode.goal)
         self._goal_objects = sim.object_state()

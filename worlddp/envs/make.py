@@ -29,6 +29,8 @@ def make_env(
     episodes: EpisodeSuite | str | Path | None = None,
     budget: int | None = None,
     render_masks: bool = True,
+    suite_start: int = 0,
+    suite_stride: int = 1,
     device: str | torch.device = "cpu",
 ) -> TransformedEnv:
     """Build the TorchRL env of ``task`` (``cube-single``, ``cube-triple``, ``scene-direct``, ``scene-composite``).
@@ -45,6 +47,8 @@ def make_env(
         episodes: an ``EpisodeSuite`` or a manifest path to reset into, in order; None samples episodes.
         budget: steps before truncation; None takes the task's (200 / 600 / 200 / 400).
         render_masks: render ``entity_masks`` (segmentation pass); False fills it with zeros.
+        suite_start, suite_stride: resets take the suite's episodes start, start + stride, ... (one of
+            several evaluation workers).
         device: where the env's tensors live.
     """
     spec = get_task(task)
@@ -52,7 +56,10 @@ def make_env(
     if budget < 1:
         raise ValueError(f"budget={budget} must be a positive number of steps")
     base = GymWrapper(
-        OGBenchTask(spec.name, image_size=image_size, look=look, episodes=episodes, render_masks=render_masks),
+        OGBenchTask(
+            spec.name, image_size=image_size, look=look, episodes=episodes, render_masks=render_masks,
+            suite_start=suite_start, suite_stride=suite_stride,
+        ),
         device=device,
     )
     env = TransformedEnv(

@@ -149,3 +149,25 @@ def plan_sheet(start: np.ndarray, goal: np.ndarray, labels: np.ndarray, captions
         colours = ENTITY_PALETTE[labels[k]].astype(np.uint8)
         sheet.paste(Image.fromarray(colours).resize((size, size), Image.NEAREST), (pad + k * (size + pad), text_h + size + pad))
     return sheet
+
+
+def save_episode_video(episode, path, decode_subgoal=None, scale: int = 2, every: int = 2) -> None:
+    """An animated GIF of an episode (a tensordict of T steps with ``pixels`` and ``goal_pixels``): the
+    camera beside the goal and, when the policy has one and ``decode_subgoal`` maps slots to entity maps,
+    the current subgoal as masks. Every ``every``-th step, ``scale`` times the render size."""
+    pixels = episode.get("pixels")[::every].numpy()  # (T', 3, H, W)
+    goal = episode.get("goal_pixels")[::every].numpy()
+    panels = [pixels, goal]
+    subgoal = episode.get(("hl", "subgoal"), None)
+    if subgoal is not None and decode_subgoal is not None:
+        labels = decode_subgoal(subgoal[::every])  # (T', g, g)
+        maps = ENTITY_PALETTE[labels].astype(np.uint8).transpose(0, 3, 1, 2)  # (T', 3, g, g)
+        size = pixels.shape[-1]
+        panels.append(np.kron(maps, np.ones((1, 1, size // maps.shape[-2], size // maps.shape[-1]), dtype=np.uint8)))
+    frames = []
+    for t in range(len(pixels)):
+        row = np.concatenate([panel[t] for panel in panels], axis=-1).transpose(1, 2, 0)  # (H, k W, 3)
+        image = Image.fromarray(row).resize((row.shape[1] * scale, row.shape[0] * scale), Image.NEAREST)
+        ImageDraw.Draw(image).text((2, 2), f"t={t * every}", fill="white")
+        frames.append(image)
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=80, loop=0)

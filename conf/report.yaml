@@ -1,0 +1,2 @@
+# python recipes/report.py runs='[DIR, DIR, ...]'   (evaluation run dirs or multirun sweep dirs)
+runs: ???

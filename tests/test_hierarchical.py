@@ -1,0 +1,131 @@
+"""The hierarchical WorldDP policy under TorchRL rollouts and collectors, its replanning and stage order,
+the evaluation harness (one worker = two workers) and the evaluate / report recipes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from worlddp.envs import TASKS, get_task, make_env
+from worlddp.eval.harness import Method, run_episodes
+from worlddp.modules.backbones import make_backbone
+from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
+from worlddp.modules.dynamics import CDiT, CDiTConfig
+from worlddp.modules.oce import ObjectCentricEncoder, OCEConfig
+from worlddp.planning import ParticleFilterPlanner
+from worlddp.planning.latent_env import LatentEnv
+from worlddp.policy import ChunkExecutor, SlotEncoder
+from worlddp.policy.hierarchical import (
+    INDEX,
+    PLAN_SECONDS,
+    STAGE,
+    SUBGOAL,
+    TARGET,
+    HierarchicalPolicy,
+    SubgoalScheduler,
+)
+
+from .conftest import run_script
+
+SIZE, DIM = 32, 8
+
+
+def tiny_worlddp(task: str, stages=None, steps_per_subgoal: int = 3, horizon: int = 2) -> HierarchicalPolicy:
+    """Untrained, tiny models of the right shapes for ``task`` (32 px images, 8-d slots)."""
+    torch.manual_seed(0)
+    n = len(get_task(task).entities)
+    backbone = make_backbone("pixels", 4)
+    oce = ObjectCentricEncoder(OCEConfig(num_slots=n, slot_dim=DIM, feature_dim=backbone.feature_dim, num_patches=(SIZE // 4) ** 2,
+                                         attention_dim=16, decoder_hidden=16, decoder_layers=1))
+    encoder = SlotEncoder(backbone.module, oce)
+    cdit = CDiT(CDiTConfig(num_slots=n, slot_dim=DIM, latent_dim=4, depth=1, heads=2, max_context=1))
+    planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, latent_dim=4, gap=5), horizon, 1, 8, 2)
+    from worlddp.policy.hierarchical import DEFAULT_STAGES
+
+    scheduler = SubgoalScheduler(planner, encoder, stages or DEFAULT_STAGES[task], steps_per_subgoal)
+    dp = DiffusionPolicy(DiffusionPolicyConfig(num_slots=n, slot_dim=DIM, horizon=4, hidden=16, depth=1, heads=2, inference_steps=2))
+    return HierarchicalPolicy(scheduler, ChunkExecutor(dp, encoder, goal_key=SUBGOAL))
+
+
+def tiny_env(task: str, policy: HierarchicalPolicy, budget: int):
+    env = make_env(task, image_size=SIZE, look="fast", seed=0, budget=budget, render_masks=False)
+    env.append_transform(policy.primer())
+    return env
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_the_policy_runs_under_rollout_and_replans_exactly_when_the_subgoals_run_out(task):
+    policy = tiny_worlddp(task)  # T = 2 subgoals of 3 steps each: a plan every 6 steps
+    env = tiny_env(task, policy, budget=13)
+    rollout = env.rollout(13, policy)
+    planned = (rollout[PLAN_SECONDS].squeeze(-1) > 0).nonzero().flatten().tolist()
+    assert planned == [0, 6, 12]
+    assert rollout[INDEX].flatten().tolist()[:7] == [0, 0, 1, 1, 1, 2, 0], "index after each step (2 = none left)"
+    assert rollout["action"].shape == (13, 5) and rollout["action"].abs().max() <= 1
+    env.close()
+
+
+def test_cube_triple_plans_one_cube_per_stage_in_the_configured_order():
+    policy = tiny_worlddp("cube-triple", stages=[2, 0, 1], steps_per_subgoal=1, horizon=1)  # a plan every step
+    env = tiny_env("cube-triple", policy, budget=5)
+    rollout = env.rollout(5, policy)
+    targets = rollout[TARGET].argmax(-1).tolist()  # the slot each plan's cost looked at (objects start at slot 2)
+    assert targets == [4, 2, 3, 4, 2]
+    assert rollout[STAGE].flatten().tolist() == [1, 2, 3, 4, 5]
+    env.close()
+
+
+def test_the_policy_state_persists_under_a_collector():
+    from torchrl.collectors import Collector
+
+    policy = tiny_worlddp("cube-single")
+    collector = Collector(lambda: tiny_env("cube-single", policy, budget=8), policy, frames_per_batch=5, total_frames=10)
+    batches = list(collector)
+    collector.shutdown()
+    planned = (torch.cat([b[PLAN_SECONDS] for b in batches]).squeeze(-1) > 0).nonzero().flatten().tolist()
+    assert planned == [0, 6, 8], "replans after 6 steps, and again when the second episode starts at frame 8"
+
+
+def test_two_workers_give_the_numbers_of_one():
+    from worlddp.envs.suites import generate_suite
+
+    policy = tiny_worlddp("cube-single")
+    method = Method("worlddp", "cube-single", policy, policy.primer(), SIZE, "fast")
+    suite = generate_suite("cube-single", 3, seed=5)
+    one, _ = run_episodes(method, suite, budget=7, workers=1, seed=3)
+    two, _ = run_episodes(method, suite, budget=7, workers=2, seed=3)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "plan_seconds"} | {"plans": len(r["plan_seconds"])} for r in rows]  # noqa: E731
+    assert [r["episode"] for r in one] == [0, 1, 2]
+    assert strip(one) == strip(two)
+
+
+def test_evaluate_and_report_recipes_end_to_end(tiny_runs, tmp_path):
+    common = [f"policy_run={tiny_runs.policy}", "task=cube-single", "episodes=2", "budget=12", "videos=1"]
+    planning = [f"dynamics_run={tiny_runs.dynamics}", f"contact_run={tiny_runs.contact}", "planner.num_candidates=8", "planner.top_k=2",
+                "planner.optim_steps=1", "steps_per_subgoal=4"]
+    runs = {
+        "pf": ["method=worlddp", "planner=pf", *planning],
+        "cem": ["method=worlddp", "planner=cem", *planning],
+        "dp": ["method=dp"],
+    }
+    for name, overrides in runs.items():
+        result = run_script("recipes/evaluate.py", *common, *overrides, f"hydra.run.dir={tmp_path / name}")
+        assert result.returncode == 0, result.stderr[-3000:]
+        metrics = json.loads((tmp_path / name / "metrics.json").read_text())
+        assert metrics["episodes"] == 2 and {"success", "success_ogbench", "device", "wall_seconds"} <= set(metrics)
+        assert "| success |" in (tmp_path / name / "results.md").read_text()
+        video = tmp_path / name / "episode_000.gif"
+        assert video.stat().st_size > 1000
+        from PIL import Image
+
+        with Image.open(video) as gif:
+            assert gif.n_frames == 6 and gif.size[0] == (3 if name != "dp" else 2) * SIZE * 2
+        if name != "dp":
+            assert metrics["planner"] == name and metrics["plans"] == 2 * 1 and metrics["plan_seconds_median"] > 0
+    report = run_script("recipes/report.py", f"runs=[{tmp_path}]", f"hydra.run.dir={tmp_path / 'report'}")
+    assert report.returncode == 0, report.stderr[-3000:]
+    table = (tmp_path / "report" / "report.md").read_text()
+    assert "WorldDP (pf)" in table and "WorldDP (cem)" in table and "DP8" in table and "cube-single" in table
+    assert (tmp_path / "report" / "report.png").stat().st_size > 500

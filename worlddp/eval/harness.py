@@ -1,0 +1,155 @@
+"""The evaluation harness: any method's TorchRL policy over a stored episode suite, run by TorchRL
+collectors (one process, or ``workers`` processes each taking every N-th episode), scored the same way.
+
+Each episode runs to the task's budget; results are read at its last step. Episodes reseed torch from
+their suite index (``EpisodeSeeding``), so N workers give exactly the numbers of one.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+
+from worlddp.envs import keys, make_env
+from worlddp.envs.suites import EpisodeSuite
+from worlddp.policy.hierarchical import PLAN_SECONDS, SUBGOAL, EpisodeSeeding
+
+KEPT = [keys.EPISODE_INDEX, ("next", keys.SUCCESS), ("next", keys.SUCCESS_OGBENCH), ("next", keys.CUBES_PLACED), ("next", keys.BUTTONS_MATCH)]
+VIDEO_KEYS = [keys.PIXELS, keys.GOAL_PIXELS]
+
+
+@dataclass
+class Method:
+    """What the harness needs of a method: its policy, the env settings it was trained for, and (for
+    videos) how to turn its current subgoal slots into an entity map."""
+
+    name: str
+    task: str
+    policy: TensorDictModuleBase
+    primer: object  # a TensorDictPrimer for the policy state
+    image_size: int
+    look: str
+    decode_subgoal: Callable | None = None  # (K, N, d) slots -> (K, g, g) uint8 entity ids
+    info: dict = field(default_factory=dict)
+
+
+def device_name() -> str:
+    if torch.cuda.is_available():
+        return torch.cuda.get_device_name()
+    return f"cpu: {platform.processor() or platform.machine()}, {torch.get_num_threads()} thread(s)"
+
+
+class _EnvFactory:
+    """Picklable env constructor for collector workers: one torch thread per worker."""
+
+    def __init__(self, method: Method, suite: EpisodeSuite, budget: int, start: int, stride: int, seed: int, threads: int):
+        self.method, self.suite, self.budget, self.start, self.stride, self.seed, self.threads = method, suite, budget, start, stride, seed, threads
+
+    def __call__(self):
+        torch.set_num_threads(self.threads)
+        m = self.method
+        env = make_env(
+            m.task, image_size=m.image_size, look=m.look, seed=self.seed, episodes=self.suite, budget=self.budget,
+            render_masks=False, suite_start=self.start, suite_stride=self.stride,
+        )
+        env.append_transform(m.primer.clone())
+        return env
+
+
+def seeded(policy: TensorDictModuleBase, seed: int) -> TensorDictModuleBase:
+    """The policy behind per-episode seeding (a no-op wrapper when the policy already seeds)."""
+    if isinstance(policy, TensorDictSequential) and any(isinstance(m, EpisodeSeeding) for m in policy.module):
+        return policy
+    return TensorDictSequential(EpisodeSeeding(seed), policy)
+
+
+def run_episodes(method: Method, suite: EpisodeSuite, budget: int, workers: int = 1, seed: int = 0, video_episodes: int = 0):
+    """(one record per suite episode, the first ``video_episodes`` episodes' frames) from collectors."""
+    from torchrl.collectors import Collector, MultiSyncCollector
+
+    count = len(suite)
+    workers = max(1, min(workers, count))
+    rounds = math.ceil(count / workers)
+    policy = seeded(method.policy, seed)
+    factories = [_EnvFactory(method, suite, budget, w, workers, seed, threads=1) for w in range(workers)]
+    frames = rounds * workers * budget
+    if workers == 1:
+        collector = Collector(factories[0], policy, frames_per_batch=budget, total_frames=frames)
+    else:
+        collector = MultiSyncCollector(factories, policy, frames_per_batch=workers * budget, total_frames=frames)
+    records, videos = {}, {}
+    try:
+        for batch in collector:
+            for episode in batch.reshape(-1, budget).unbind(0):  # each worker's share is one whole episode
+                index = int(episode[0][keys.EPISODE_INDEX].item())
+                if index in records:
+                    continue  # a worker wrapped around to an episode another one ran
+                records[index] = _record(episode, index, suite)
+                if index < video_episodes:
+                    keep = [k for k in [*VIDEO_KEYS, SUBGOAL] if k in episode.keys(True, True)]
+                    videos[index] = episode.select(*keep).clone()
+    finally:
+        collector.shutdown()
+    return [records[i] for i in sorted(records)], videos
+
+
+def _record(episode: TensorDictBase, index: int, suite: EpisodeSuite) -> dict:
+    last = episode[-1]["next"]
+    plans = episode.get(PLAN_SECONDS, None)
+    return {
+        "episode": index,
+        "category": suite[index].category,
+        "success": bool(last[keys.SUCCESS].item()),
+        "success_ogbench": bool(last[keys.SUCCESS_OGBENCH].item()),
+        "cubes_placed": int(last[keys.CUBES_PLACED].item()),
+        "buttons_match": bool(last[keys.BUTTONS_MATCH].item()),
+        "steps": episode.shape[0],
+        "plan_seconds": [] if plans is None else [float(s) for s in plans.flatten() if s > 0],
+    }
+
+
+def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
+    """Success by both criteria, and the task's own breakdowns, and planning-time statistics."""
+    n = len(records)
+    rate = lambda rows, key: sum(r[key] for r in rows) / max(1, len(rows))  # noqa: E731
+    out = {"episodes": n, "success": rate(records, "success"), "success_ogbench": rate(records, "success_ogbench")}
+    if task == "cube-triple":
+        for k in range(1, num_cubes + 1):
+            out[f"at_least_{k}_cubes"] = sum(r["cubes_placed"] >= k for r in records) / n
+    if task == "scene-direct":
+        for category in ("button", "drawer", "window"):
+            rows = [r for r in records if r["category"] == category]
+            out[f"success_{category}"] = rate(rows, "success") if rows else None
+            out[f"episodes_{category}"] = len(rows)
+    if task == "scene-composite":
+        out["button_press"] = rate(records, "buttons_match")
+    plans = [s for r in records for s in r["plan_seconds"]]
+    out["plans"] = len(plans)
+    out["plan_seconds_median"] = statistics.median(plans) if plans else None
+    out["plan_seconds_max"] = max(plans) if plans else None
+    return out
+
+
+def evaluate_method(method: Method, suite: EpisodeSuite, budget: int, out_dir: Path, workers: int = 1, seed: int = 0, videos: int = 2) -> dict:
+    from worlddp.envs import get_task
+    from worlddp.eval.figures import save_episode_video
+
+    began = time.perf_counter()
+    records, frames = run_episodes(method, suite, budget, workers, seed, videos)
+    wall = time.perf_counter() - began
+    metrics = {"method": method.name, "task": method.task, **method.info, "budget": budget, "workers": workers, "seed": seed}
+    num_cubes = sum(name.startswith("cube") for name in get_task(method.task).objects)
+    metrics |= summarise(records, method.task, num_cubes)
+    metrics |= {"device": device_name(), "wall_seconds": wall, "per_episode": records}
+    for index, episode in frames.items():
+        save_episode_video(episode, out_dir / f"episode_{index:03d}.gif", method.decode_subgoal)
+    return metrics

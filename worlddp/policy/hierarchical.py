@@ -1,0 +1,154 @@
+"""``HierarchicalPolicy``: WorldDP as one TorchRL policy (paper Algorithm 1 and "Hierarchical Execution").
+
+When the current plan's subgoals are used up, the ``SubgoalScheduler`` encodes the observation, plans
+with the configured planner on the latent env towards the goal slots (for the objects of the current
+stage) and keeps the best particle's imagined frames as subgoals. Each subgoal is tracked by the
+diffusion-policy ``ChunkExecutor`` for ``steps_per_subgoal`` env steps, then the next one; after the
+last, the next stage is planned from a fresh observation (cube-triple: one cube per stage; scene-
+composite: buttons, then drawer and window; the stages cycle, an MPC loop). All state lives in the
+tensordict (``primer()``), so the policy runs under ``env.rollout`` and TorchRL collectors.
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torchrl.data import Unbounded
+from torchrl.envs import TensorDictPrimer
+
+from worlddp.envs import keys
+from worlddp.planning import (
+    INIT_MEANS,
+    SUBGOALS,
+    SamplingPlanner,
+    planning_start,
+    select_targets,
+)
+from worlddp.planning.seeds import KeypointSeeds
+from worlddp.policy.encoder import SlotEncoder
+from worlddp.policy.executor import IS_INIT, STEP, ChunkExecutor
+
+PLANNED = ("hl", "subgoals")  # (T, N, d): the imagined frames of the current plan
+SUBGOAL = ("hl", "subgoal")  # (N, d): the one being tracked
+INDEX = ("hl", "index")  # (1,): which subgoal; T = none left
+COUNT = ("hl", "count")  # (1,): env steps spent on it so far
+STAGE = ("hl", "stage")  # (1,): plans made this episode (the stage is STAGE mod the number of stages)
+GOAL = ("hl", "goal_slots")  # (N, d): the final goal, encoded at the first step
+PLAN_SECONDS = ("hl", "plan_seconds")  # (1,): wall time of the plan made at this step (0: none)
+TARGET = ("hl", "target_mask")  # (N,): the slots the last plan's cost looked at
+NEVER = 2**31  # a DP step count that forces a new chunk
+
+DEFAULT_STAGES = {
+    "cube-single": ["all"],
+    "cube-triple": [0, 1, 2],  # one cube per stage, in this order
+    "scene-direct": ["most_changed"],  # the one object whose slot differs most from the goal's
+    "scene-composite": [[1, 2], [3, 4]],  # buttons first, then drawer and window
+}
+
+
+class SubgoalScheduler(TensorDictModuleBase):
+    """Plans when the subgoals run out and exposes the current subgoal at ``("hl", "subgoal")``.
+
+    Args:
+        planner: a ``SamplingPlanner`` on a ``LatentEnv`` with one frame of history.
+        encoder: images -> slots.
+        stages: per stage, the cost's target (``select_targets``: "all", "most_changed", an index, a list).
+        steps_per_subgoal: env steps each subgoal is tracked.
+        seeds: optional keypoint seeds for the particle filter (read ``ee_pos``).
+    """
+
+    def __init__(self, planner: SamplingPlanner, encoder: SlotEncoder, stages: list, steps_per_subgoal: int, seeds: KeypointSeeds | None = None):
+        super().__init__()
+        if planner.env.observation_spec["slot_history"].shape[0] != 1:
+            raise ValueError("the hierarchical policy plans from the current frame only: build the latent env with history=1")
+        if not stages:
+            raise ValueError("stages must list at least one target")
+        if steps_per_subgoal < 1:
+            raise ValueError(f"steps_per_subgoal={steps_per_subgoal} must be >= 1")
+        self.planner, self.encoder, self.seeds = planner, encoder.eval(), seeds
+        self.stages, self.steps_per_subgoal = list(stages), int(steps_per_subgoal)
+        self.horizon = planner.planning_horizon
+        self.in_keys = [keys.PIXELS, keys.GOAL_PIXELS, keys.EE_POS, IS_INIT, PLANNED, INDEX, COUNT, STAGE, GOAL, TARGET, STEP]
+        self.out_keys = [PLANNED, SUBGOAL, INDEX, COUNT, STAGE, GOAL, TARGET, PLAN_SECONDS, STEP]
+
+    def specs(self) -> dict:
+        n, d = self.encoder.slot_shape
+        long = dict(dtype=torch.int64)
+        return {
+            PLANNED: Unbounded((self.horizon, n, d)), SUBGOAL: Unbounded((n, d)), GOAL: Unbounded((n, d)),
+            INDEX: Unbounded((1,), **long), COUNT: Unbounded((1,), **long), STAGE: Unbounded((1,), **long),
+            PLAN_SECONDS: Unbounded((1,)), TARGET: Unbounded((n,)),
+        }
+
+    def _plan(self, slots, goal, stage, ee_pos) -> tuple[torch.Tensor, torch.Tensor, float]:
+        """Subgoals (R, T, N, d) and target masks (R, N) for R rows at their stages (R,), and the plan's wall time."""
+        targets = [select_targets(slots[i], goal[i], self.stages[int(stage[i]) % len(self.stages)]) for i in range(len(slots))]
+        mask, ref = torch.stack([t[0] for t in targets]), torch.stack([t[1] for t in targets])
+        start = planning_start(slots[:, None], goal, mask, ref)
+        began = time.perf_counter()
+        if self.seeds is not None:
+            start.set(INIT_MEANS, self.seeds(ee_pos))
+        out = self.planner(start)
+        return out[SUBGOALS], mask, time.perf_counter() - began
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        lead = tensordict.batch_size
+        flat = lambda key: tensordict.get(key).reshape(-1, *tensordict.get(key).shape[len(lead) :])  # noqa: E731  (B, ...)
+        init = flat(IS_INIT).squeeze(-1)
+        planned, goal, target = flat(PLANNED).clone(), flat(GOAL).clone(), flat(TARGET).clone()
+        index, count, stage = flat(INDEX).clone(), flat(COUNT).clone(), flat(STAGE).clone()
+        if init.any():
+            goal[init] = self.encoder(flat(keys.GOAL_PIXELS)[init])
+            index[init], count[init], stage[init] = self.horizon, 0, 0
+        seconds = torch.zeros(len(init), 1)
+        need = index.squeeze(-1) >= self.horizon
+        if need.any():
+            rows = need.nonzero().squeeze(-1)
+            slots = self.encoder(flat(keys.PIXELS)[rows])
+            planned[rows], target[rows], seconds[rows] = self._plan(slots, goal[rows], stage[rows].squeeze(-1), flat(keys.EE_POS)[rows])
+            index[rows], count[rows], stage[rows] = 0, 0, stage[rows] + 1
+        current = planned[torch.arange(len(index)), index.squeeze(-1)]  # (B, N, d)
+        dp_step = torch.where(count == 0, torch.full_like(count, NEVER), flat(STEP))  # a new subgoal: a new chunk
+        count = count + 1
+        advance = count >= self.steps_per_subgoal
+        index, count = torch.where(advance, index + 1, index), torch.where(advance, torch.zeros_like(count), count)
+        for key, value in ((PLANNED, planned), (SUBGOAL, current), (INDEX, index), (COUNT, count), (STAGE, stage), (GOAL, goal),
+                           (TARGET, target), (PLAN_SECONDS, seconds), (STEP, dp_step)):
+            tensordict.set(key, value.reshape(*lead, *value.shape[1:]))
+        return tensordict
+
+
+class EpisodeSeeding(TensorDictModuleBase):
+    """Reseeds torch at the first step of an episode with ``seed + episode_index``, so an episode's random
+    draws (DDIM noise, planner samples) do not depend on which worker runs it or what ran before."""
+
+    def __init__(self, seed: int):
+        super().__init__()
+        self.seed = int(seed)
+        self.in_keys, self.out_keys = [IS_INIT, keys.EPISODE_INDEX], []
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        is_init = tensordict.get(IS_INIT)
+        if is_init.any():
+            episode = tensordict.get(keys.EPISODE_INDEX)[is_init].reshape(-1)[0]
+            torch.manual_seed(self.seed + int(episode))
+        return tensordict
+
+
+class HierarchicalPolicy(TensorDictSequential):
+    """Episode seeding -> subgoal scheduler (planner) -> diffusion-policy executor tracking the subgoal."""
+
+    def __init__(self, scheduler: SubgoalScheduler, executor: ChunkExecutor, seed: int = 0):
+        if executor.goal_key != SUBGOAL:
+            raise ValueError(f"the executor must track the scheduler's subgoal: build it with goal_key={SUBGOAL}")
+        super().__init__(EpisodeSeeding(seed), scheduler, executor)
+        self.scheduler, self.executor = scheduler, executor
+
+    def primer(self) -> TensorDictPrimer:
+        """The policy state of both levels as env specs (zeros at reset), for ``env.append_transform``."""
+        specs = dict(self.executor.primer().primers.items(True, True)) | self.scheduler.specs()
+        return TensorDictPrimer(specs, default_value=0.0, expand_specs=True)
