@@ -11,7 +11,6 @@ import hashlib
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
@@ -22,7 +21,7 @@ from worlddp.envs import get_task
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import SLOTS
 from worlddp.train.oce_stage import build_oce
-from worlddp.train.trainer import CHECKPOINT
+from worlddp.train.trainer import CHECKPOINT, load_run
 
 SLOT_DIR = "slots"
 SLOT_CARD = "slots.json"
@@ -30,21 +29,17 @@ SLOT_CARD = "slots.json"
 
 def load_oce_run(run: str | Path):
     """(config, OCE with the run's last checkpoint, backbone, checkpoint checksum) of a ``stage=oce`` run."""
-    run = Path(run)
-    config_path, checkpoint = run / ".hydra" / "config.yaml", run / CHECKPOINT
-    for path in (config_path, checkpoint):
-        if not path.exists():
-            raise FileNotFoundError(f"{run} is not a finished stage=oce run (no {path.relative_to(run)})")
-    cfg = OmegaConf.load(config_path)
-    if cfg.stage != "oce":
-        raise ValueError(f"{run} is a stage={cfg.stage} run; encode needs a stage=oce run")
-    data = PlayData(cfg.data, rendition=cfg.rendition)
-    backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
-    grid = data.rendition["pixels"].shape[-1] // backbone.patch_size
-    model = build_oce(cfg, get_task(data.task).entities, backbone.feature_dim, grid * grid)
-    model.load_state_dict(torch.load(checkpoint, map_location="cpu", weights_only=False)["model"])
-    checksum = hashlib.sha256(checkpoint.read_bytes()).hexdigest()[:16]
-    return cfg, model.eval(), backbone, checksum
+    built = {}
+
+    def build(cfg):
+        data = PlayData(cfg.data, rendition=cfg.rendition)
+        built["backbone"] = backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
+        grid = data.rendition["pixels"].shape[-1] // backbone.patch_size
+        return build_oce(cfg, get_task(data.task).entities, backbone.feature_dim, grid * grid)
+
+    cfg, model = load_run(run, build, "oce")
+    checksum = hashlib.sha256((Path(run) / CHECKPOINT).read_bytes()).hexdigest()[:16]
+    return cfg, model, built["backbone"], checksum
 
 
 def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progress: bool = True) -> Path:
