@@ -18,6 +18,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from tqdm import tqdm
 
 from worlddp.envs import keys, make_env
 from worlddp.envs.suites import EpisodeSuite
@@ -72,7 +73,7 @@ def seeded(policy: TensorDictModuleBase, seed: int) -> TensorDictModuleBase:
     return TensorDictSequential(EpisodeSeeding(seed), policy)
 
 
-def run_episodes(method: Method, suite: EpisodeSuite, budget: int, workers: int = 1, seed: int = 0, video_episodes: int = 0):
+def run_episodes(method: Method, suite: EpisodeSuite, budget: int, workers: int = 1, seed: int = 0, video_episodes: int = 0, progress: bool = True):
     """(one record per suite episode, the first ``video_episodes`` episodes' frames) from collectors."""
     from torchrl.collectors import Collector, MultiSyncCollector
 
@@ -87,6 +88,7 @@ def run_episodes(method: Method, suite: EpisodeSuite, budget: int, workers: int 
     else:
         collector = MultiSyncCollector(factories, policy, frames_per_batch=workers * budget, total_frames=frames)
     records, videos = {}, {}
+    bar = tqdm(total=count, desc=f"{method.name} episodes", unit="ep", disable=not progress)
     try:
         for batch in collector:
             for episode in batch.reshape(-1, budget).unbind(0):  # each worker's share is one whole episode
@@ -94,10 +96,12 @@ def run_episodes(method: Method, suite: EpisodeSuite, budget: int, workers: int 
                 if index in records:
                     continue  # a worker wrapped around to an episode another one ran
                 records[index] = _record(episode, index, suite)
+                bar.update(1)
                 if index < video_episodes:
                     keep = [k for k in [*VIDEO_KEYS, SUBGOAL] if k in episode.keys(True, True)]
                     videos[index] = episode.select(*keep).clone()
     finally:
+        bar.close()
         collector.shutdown()
     return [records[i] for i in sorted(records)], videos
 
