@@ -12,9 +12,9 @@ from worlddp.envs import TASKS, get_task, make_env
 from worlddp.eval.harness import Method, run_episodes
 from worlddp.modules.backbones import make_backbone
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
-from worlddp.modules.dynamics import CDiT, CDiTConfig
+from worlddp.modules.dynamics import CDiT, CDiTConfig, ContactHead, ContactHeadConfig
 from worlddp.modules.oce import ObjectCentricEncoder, OCEConfig
-from worlddp.planning import ParticleFilterPlanner
+from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy import ChunkExecutor, SlotEncoder
 from worlddp.policy.hierarchical import (
@@ -26,6 +26,7 @@ from worlddp.policy.hierarchical import (
     HierarchicalPolicy,
     SubgoalScheduler,
 )
+from worlddp.train.world_model_stage import flatten_slots
 
 from .conftest import run_script
 
@@ -41,7 +42,8 @@ def tiny_worlddp(task: str, stages=None, steps_per_subgoal: int = 3, horizon: in
                                          attention_dim=16, decoder_hidden=16, decoder_layers=1))
     encoder = SlotEncoder(backbone.module, oce)
     cdit = CDiT(CDiTConfig(num_slots=n, slot_dim=DIM, latent_dim=4, depth=1, heads=2, max_context=1))
-    planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, latent_dim=4, gap=5), horizon, 1, 8, 2)
+    cost = ObjectCentricCost(ContactHead(ContactHeadConfig(hidden=8, num_objects=n - 2), n * DIM), flatten_slots, 0.1)
+    planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, cost, latent_dim=4, gap=5), horizon, 1, 8, 2)
     from worlddp.policy.hierarchical import DEFAULT_STAGES
 
     scheduler = SubgoalScheduler(planner, encoder, stages or DEFAULT_STAGES[task], steps_per_subgoal)
@@ -92,7 +94,7 @@ def test_two_workers_give_the_numbers_of_one():
     from worlddp.envs.suites import generate_suite
 
     policy = tiny_worlddp("cube-single")
-    method = Method("worlddp", "cube-single", policy, policy.primer(), SIZE, "fast")
+    method = Method("worlddp", "cube-single", policy, policy.primer(), SIZE, "fast", decode_subgoal=lambda slots: slots)
     suite = generate_suite("cube-single", 3, seed=5)
     one, _ = run_episodes(method, suite, budget=7, workers=1, seed=3)
     two, _ = run_episodes(method, suite, budget=7, workers=2, seed=3)

@@ -8,6 +8,7 @@ their suite index (``EpisodeSeeding``), so N workers give exactly the numbers of
 from __future__ import annotations
 
 import math
+import os
 import platform
 import statistics
 import time
@@ -46,23 +47,24 @@ class Method:
 def device_name() -> str:
     if torch.cuda.is_available():
         return torch.cuda.get_device_name()
-    return f"cpu: {platform.processor() or platform.machine()}, {torch.get_num_threads()} thread(s)"
+    return f"cpu: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (1 torch thread per worker)"
 
 
 class _EnvFactory:
-    """Picklable env constructor for collector workers: one torch thread per worker."""
+    """Picklable env constructor for collector workers (the method's env settings and policy-state
+    primer, every ``stride``-th suite episode from ``start``); one torch thread per worker."""
 
     def __init__(self, method: Method, suite: EpisodeSuite, budget: int, start: int, stride: int, seed: int, threads: int):
-        self.method, self.suite, self.budget, self.start, self.stride, self.seed, self.threads = method, suite, budget, start, stride, seed, threads
+        self.task, self.image_size, self.look, self.primer = method.task, method.image_size, method.look, method.primer
+        self.suite, self.budget, self.start, self.stride, self.seed, self.threads = suite, budget, start, stride, seed, threads
 
     def __call__(self):
         torch.set_num_threads(self.threads)
-        m = self.method
         env = make_env(
-            m.task, image_size=m.image_size, look=m.look, seed=self.seed, episodes=self.suite, budget=self.budget,
+            self.task, image_size=self.image_size, look=self.look, seed=self.seed, episodes=self.suite, budget=self.budget,
             render_masks=False, suite_start=self.start, suite_stride=self.stride,
         )
-        env.append_transform(m.primer.clone())
+        env.append_transform(self.primer.clone())
         return env
 
 

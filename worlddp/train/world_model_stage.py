@@ -103,22 +103,34 @@ def build_world_model(cfg: DictConfig, slot_card: dict) -> WorldModel:
     )
 
 
+def flatten_slots(slots: torch.Tensor) -> torch.Tensor:
+    """(B, N, d) -> (B, N d): the contact head's ``slots`` input."""
+    return slots.flatten(-2)
+
+
+class ReconstructionMean(nn.Module):
+    """(B, N, d) slots -> (B, D): the mean over patches of the frozen OCE decoder's reconstruction."""
+
+    def __init__(self, decoder: nn.Module):
+        super().__init__()
+        self.decoder = decoder.requires_grad_(False)
+
+    def forward(self, slots: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.decoder(slots)[1].mean(1)  # (B, P, D) -> (B, D)
+
+
 def contact_inputs(cfg: DictConfig, slot_card: dict):
     """(slots (B, N, d) -> contact-head input, its size) for ``contact.input``: flattened slots, or the
     mean over patches of the frozen OCE decoder's reconstruction from the slots (the paper's "mean of
-    patch features", computable from predicted slots at planning time)."""
+    patch features", computable from predicted slots at planning time). Both are picklable, so policies
+    that hold them can go to collector workers."""
     if cfg.contact.input == "slots":
-        return (lambda slots: slots.flatten(-2)), slot_card["num_slots"] * slot_card["slot_dim"]
+        return flatten_slots, slot_card["num_slots"] * slot_card["slot_dim"]
     if cfg.contact.input != "reconstruction":
         raise ValueError(f"contact.input={cfg.contact.input!r} is not one of slots, reconstruction")
     _, oce, backbone, _ = load_oce_run(slot_card["source"]["run"])
-    decoder = oce.decoder.requires_grad_(False)
-
-    def reconstruction_mean(slots: torch.Tensor) -> torch.Tensor:
-        with torch.no_grad():
-            return decoder(slots)[1].mean(1)  # (B, P, D) -> (B, D)
-
-    return reconstruction_mean, backbone.feature_dim
+    return ReconstructionMean(oce.decoder), backbone.feature_dim
 
 
 def build_contact_head(cfg: DictConfig, in_dim: int, num_objects: int) -> ContactHead:
