@@ -1,9 +1,8 @@
 """The hierarchical WorldDP policy under TorchRL rollouts and collectors, its replanning and stage order,
-the evaluation harness (one worker = two workers) and the evaluate / report recipes."""
+and the evaluation harness (one worker = two workers). The evaluate and report recipes run end to end
+in tests/test_pipeline.py."""
 
 from __future__ import annotations
-
-import json
 
 import pytest
 import torch
@@ -27,8 +26,6 @@ from worlddp.policy.hierarchical import (
     SubgoalScheduler,
 )
 from worlddp.train.world_model_stage import flatten_slots
-
-from .conftest import run_script
 
 SIZE, DIM = 32, 8
 
@@ -101,33 +98,3 @@ def test_two_workers_give_the_numbers_of_one():
     strip = lambda rows: [{k: v for k, v in r.items() if k != "plan_seconds"} | {"plans": len(r["plan_seconds"])} for r in rows]  # noqa: E731
     assert [r["episode"] for r in one] == [0, 1, 2]
     assert strip(one) == strip(two)
-
-
-def test_evaluate_and_report_recipes_end_to_end(tiny_runs, tmp_path):
-    common = [f"policy_run={tiny_runs.policy}", "task=cube-single", "episodes=2", "budget=12", "videos=1"]
-    planning = [f"dynamics_run={tiny_runs.dynamics}", f"contact_run={tiny_runs.contact}", "planner.num_candidates=8", "planner.top_k=2",
-                "planner.optim_steps=1", "steps_per_subgoal=4"]
-    runs = {
-        "pf": ["method=worlddp", "planner=pf", *planning],
-        "cem": ["method=worlddp", "planner=cem", *planning],
-        "dp": ["method=dp"],
-    }
-    for name, overrides in runs.items():
-        result = run_script("recipes/evaluate.py", *common, *overrides, f"hydra.run.dir={tmp_path / name}")
-        assert result.returncode == 0, result.stderr[-3000:]
-        metrics = json.loads((tmp_path / name / "metrics.json").read_text())
-        assert metrics["episodes"] == 2 and {"success", "success_ogbench", "device", "wall_seconds"} <= set(metrics)
-        assert "| success |" in (tmp_path / name / "results.md").read_text()
-        video = tmp_path / name / "episode_000.gif"
-        assert video.stat().st_size > 1000
-        from PIL import Image
-
-        with Image.open(video) as gif:
-            assert gif.n_frames == 6 and gif.size[0] == (3 if name != "dp" else 2) * SIZE * 2
-        if name != "dp":
-            assert metrics["planner"] == name and metrics["plans"] == 2 * 1 and metrics["plan_seconds_median"] > 0
-    report = run_script("recipes/report.py", f"runs=[{tmp_path}]", f"hydra.run.dir={tmp_path / 'report'}")
-    assert report.returncode == 0, report.stderr[-3000:]
-    table = (tmp_path / "report" / "report.md").read_text()
-    assert "WorldDP (pf)" in table and "WorldDP (cem)" in table and "DP8" in table and "cube-single" in table
-    assert (tmp_path / "report" / "report.png").stat().st_size > 500

@@ -171,3 +171,32 @@ def save_episode_video(episode, path, decode_subgoal=None, scale: int = 2, every
         ImageDraw.Draw(image).text((2, 2), f"t={t * every}", fill="white")
         frames.append(image)
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=80, loop=0)
+
+
+def line_chart(title: str, series: dict[str, tuple[list[float], list[float]]], width: int = 420, height: int = 240) -> Image.Image:
+    """Learning curves: ``{name: (steps, values)}`` on shared axes, one colour per series, min/max labelled."""
+    pad, label_h = 36, 14
+    sheet = Image.new("RGB", (width, height + label_h * (len(series) + 1)), "white")
+    draw = ImageDraw.Draw(sheet)
+    draw.text((pad, 2), title, fill="black")
+    points = [(x, y) for xs, ys in series.values() for x, y in zip(xs, ys)]
+    if not points:
+        return sheet
+    x0, x1 = min(p[0] for p in points), max(p[0] for p in points)
+    y0, y1 = min(p[1] for p in points), max(p[1] for p in points)
+    x1, y1 = (x1 if x1 > x0 else x0 + 1), (y1 if y1 > y0 else y0 + 1e-9)
+    box = (pad, label_h + 4, width - 10, height - 4)
+    draw.rectangle(box, outline="grey")
+    draw.text((2, box[1]), f"{y1:.3g}", fill="black")
+    draw.text((2, box[3] - 10), f"{y0:.3g}", fill="black")
+    draw.text((box[2] - 40, box[3] + 2), f"{x1:.0f}", fill="black")
+    scale = lambda x, y: (box[0] + (x - x0) / (x1 - x0) * (box[2] - box[0]), box[3] - (y - y0) / (y1 - y0) * (box[3] - box[1]))  # noqa: E731
+    for k, (name, (xs, ys)) in enumerate(series.items()):
+        colour = tuple(int(c) for c in ENTITY_PALETTE[(k + 2) % len(ENTITY_PALETTE)])
+        line = [scale(x, y) for x, y in zip(xs, ys)]
+        if len(line) > 1:
+            draw.line(line, fill=colour, width=2)
+        for x, y in line:
+            draw.ellipse((x - 2, y - 2, x + 2, y + 2), fill=colour)
+        draw.text((pad, height + k * label_h + 2), f"{name}: last {ys[-1]:.3f}" if ys else name, fill=colour)
+    return sheet

@@ -1,0 +1,15 @@
+# A smoke-test pipeline (the test suite's): every stage at toy size, about two minutes on a 2-core CPU.
+# It checks that the stages fit together; it learns nothing.
+name: micro
+task: cube-single
+collect: [episodes=2, episode_len=24]
+render: [image_size=32, look=fast]
+backbone: [backbone=pixels, backbone.patch_size=4]
+oce: [oce=cube-single, oce.decoder_hidden=32, batch_size=4, train.steps=4, train.eval_every=2, train.log_every=1]
+dynamics: [batch_size=4, dynamics.depth=1, dynamics.window=12, action_encoder.hidden=32, action_encoder.depth=1,
+           action_encoder.heads=2, train.steps=4, train.eval_every=2, train.log_every=1]
+contact: [batch_size=4, train.steps=4, train.eval_every=2, train.log_every=1]
+policy: [policy.horizon=8, policy.hidden=32, policy.depth=1, batch_size=4, train.steps=4, train.eval_every=2, train.log_every=1]
+evaluate: [episodes=1, budget=10, videos=1, planner.num_candidates=8, planner.top_k=2, planner.optim_steps=1, steps_per_subgoal=4]
+planners: [pf, cem]
+also_evaluate: []

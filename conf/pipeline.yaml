@@ -1,0 +1,9 @@
+# python recipes/pipeline.py [experiment=tiny|paper-cube-single|paper-cube-triple|paper-scene] [dry_run=true]
+# Runs every stage of WorldDP into one directory (hydra.run.dir); a stage whose outputs exist for the
+# same resolved settings is skipped, so an interrupted pipeline resumes where it stopped.
+defaults:
+  - experiment: tiny
+  - _self_
+
+dry_run: false        # build every model at full size, print parameter counts and planned steps, check, exit
+python: null          # the interpreter for the stages (null: this one)

@@ -1,0 +1,63 @@
+"""The one-command pipeline: a micro run writes every artifact and a second run skips every stage; the
+paper experiments pass their dry run, and an inconsistent override fails naming both values."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from .conftest import run_script
+
+
+def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(tmp_path):
+    root = tmp_path / "run"
+    first = run_script("recipes/pipeline.py", "experiment=micro", f"hydra.run.dir={root}", timeout=600)
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert "[12/12] eval-cube-single-dp: done" in first.stdout
+    expected = [
+        "data/dataset.json", "data/renditions/32px-fast/rendition.json", "oce/last.pt", "oce/oce_masks.png", "dynamics/last.pt",
+        "contact/last.pt", "policy/last.pt", "evaluate_wm/rollout.png", "eval-cube-single-worlddp-pf/metrics.json",
+        "eval-cube-single-worlddp-cem/episode_000.gif", "eval-cube-single-dp/results.md", "report.md", "success.png",
+        "curve_oce.png", "curve_dynamics.png", "curve_contact.png", "curve_policy.png",
+    ]
+    missing = [path for path in expected if not (root / path).exists()]
+    assert not missing, missing
+    assert list((root / "data" / "slots").glob("oce-*")) and list((root / "data" / "features").iterdir())
+    report = (root / "report.md").read_text()
+    assert "WorldDP (pf)" in report and "DP8" in report and "## Time per stage" in report
+    from PIL import Image
+
+    for name, panels in (("worlddp-pf", 3), ("dp", 2)):  # camera | goal (| current subgoal as masks)
+        with Image.open(root / f"eval-cube-single-{name}" / "episode_000.gif") as gif:
+            assert gif.n_frames == 5 and gif.size == (panels * 32 * 2, 32 * 2)
+    metrics = json.loads((root / "eval-cube-single-worlddp-cem" / "metrics.json").read_text())
+    assert metrics["planner"] == "cem" and metrics["plans"] == 1 and metrics["plan_seconds_median"] > 0
+    table = run_script("recipes/report.py", f"runs=[{root}]", f"hydra.run.dir={tmp_path / 'report'}")
+    assert table.returncode == 0, table.stderr[-3000:]
+    assert "WorldDP (cem)" in (tmp_path / "report" / "report.md").read_text() and (tmp_path / "report" / "report.png").exists()
+    again = run_script("recipes/pipeline.py", "experiment=micro", f"hydra.run.dir={root}", timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert again.stdout.count("skipped") == 12 and "running" not in again.stdout
+    changed = run_script("recipes/pipeline.py", "experiment=micro", 'experiment.contact=["batch_size=8","train.steps=4"]', f"hydra.run.dir={root}")
+    assert changed.returncode != 0 and "stage contact" in changed.stderr and "other settings" in changed.stderr
+    assert (root / "contact" / "last.pt").exists(), "nothing already written is lost"
+
+
+@pytest.mark.parametrize("experiment", ["paper-cube-single", "paper-cube-triple", "paper-scene"])
+def test_paper_experiments_pass_their_dry_run(experiment):
+    from worlddp.pipeline_dry_run import composed, dry_run
+
+    rows = dry_run(composed("pipeline", [f"experiment={experiment}"], resolve=False).experiment, log=lambda line: None)
+    by_stage = {r["stage"]: r for r in rows if r["steps"]}
+    assert by_stage["dynamics"]["steps"] == 156250 and by_stage["policy"]["batch"] == 48
+    assert any("Q=600" in r["model"] for r in rows)
+
+
+def test_an_inconsistent_override_fails_naming_both_values(tmp_path):
+    result = run_script(
+        "recipes/pipeline.py", "experiment=paper-cube-single", "dry_run=true", 'experiment.oce=["oce=cube-single","oce.num_slots=4"]',
+        f"hydra.run.dir={tmp_path}",
+    )
+    assert result.returncode != 0
+    assert "oce.num_slots=4 but the task has 3 entities" in result.stderr

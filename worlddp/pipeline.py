@@ -1,0 +1,126 @@
+"""The whole WorldDP pipeline as a list of recipe runs in one directory, resumable stage by stage.
+
+collect -> render -> features -> oce -> encode -> dynamics -> contact -> policy -> evaluate_wm ->
+evaluate (WorldDP with each planner, and DP) -> report. Each stage runs its recipe as a user would, with
+``hydra.run.dir`` under the pipeline's directory, and leaves ``stage.json`` with a hash of its settings
+(its own overrides and those of every stage before it) and its wall time. A stage whose ``stage.json``
+has the same hash is skipped; an interrupted one is run again with the same arguments (the recipes
+resume: collection and renders by episode, training from ``last.pt``); one made with other settings is
+refused, so nothing already written is lost.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from worlddp.data.slots import SLOT_CARD, SLOT_DIR
+from worlddp.train.trainer import CHECKPOINT
+
+REPO = Path(__file__).resolve().parents[1]
+STAGE_CARD = "stage.json"
+SLOTS_PLACEHOLDER = "{slots}"
+TRAINING = ("oce", "dynamics", "contact", "policy")
+
+
+@dataclass
+class Stage:
+    name: str
+    recipe: str
+    overrides: list[str]
+
+    def command(self, python: str, run_dir: Path, slots: str | None) -> list[str]:
+        args = [o.replace(SLOTS_PLACEHOLDER, slots or SLOTS_PLACEHOLDER) for o in self.overrides]
+        return [python, str(REPO / "recipes" / self.recipe), *args, f"hydra.run.dir={run_dir}"]
+
+
+def _value(overrides: list[str], key: str, default: str) -> str:
+    for item in overrides:
+        if item.startswith(f"{key}="):
+            return item.split("=", 1)[1]
+    return default
+
+
+def rendition_of(exp: DictConfig) -> str:
+    render = list(exp.render)
+    return f"{_value(render, 'image_size', '224')}px-{_value(render, 'look', 'faithful')}"
+
+
+def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
+    """The stages of experiment ``exp`` with every path under ``root``."""
+    data, rendition = root / "data", rendition_of(exp)
+    backbone, trained = list(exp.backbone), lambda name: f"{name}_run={root / name}"  # noqa: E731
+    on_slots = [f"data={data}", f"slots={SLOTS_PLACEHOLDER}"]
+    stages = [
+        Stage("collect", "collect.py", [f"task={exp.task}", f"out={data}", *exp.collect]),
+        Stage("render", "render.py", [f"data={data}", *exp.render]),
+        Stage("features", "cache_features.py", [f"data={data}", f"rendition={rendition}", *backbone]),
+        Stage("oce", "train.py", ["stage=oce", f"data={data}", f"rendition={rendition}", *backbone, *exp.oce]),
+        Stage("encode", "encode.py", [f"data={data}", f"run={root / 'oce'}"]),
+        Stage("dynamics", "train.py", ["stage=dynamics", *on_slots, *exp.dynamics]),
+        Stage("contact", "train.py", ["stage=contact", *on_slots, *exp.contact]),
+        Stage("policy", "train.py", ["stage=policy", *on_slots, *exp.policy]),
+        Stage("evaluate_wm", "evaluate_wm.py", [trained("dynamics"), trained("contact")]),
+    ]
+    for task in [exp.task, *exp.also_evaluate]:
+        common = [f"task={task}", trained("policy"), *exp.evaluate]
+        for planner in exp.planners:
+            stages.append(Stage(f"eval-{task}-worlddp-{planner}", "evaluate.py",
+                                [*common, "method=worlddp", f"planner={planner}", trained("dynamics"), trained("contact")]))
+        stages.append(Stage(f"eval-{task}-dp", "evaluate.py", [*common, "method=dp"]))
+    return stages
+
+
+def _slot_cache(root: Path) -> str | None:
+    """The slot cache the pipeline's OCE wrote (``data/slots/oce-<checksum>``), once it exists."""
+    directory = root / "data" / SLOT_DIR
+    names = sorted(p.name for p in directory.glob("oce-*") if (p / SLOT_CARD).exists()) if directory.exists() else []
+    return names[-1] if names else None
+
+
+def _digest(previous: str, stage: Stage, command: list[str]) -> str:
+    text = json.dumps([previous, stage.recipe, command[2:-1]])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=print) -> list[dict]:
+    """Run (or skip) every stage; returns one record per stage with its status and seconds."""
+    python = python or sys.executable
+    root.mkdir(parents=True, exist_ok=True)
+    stages = plan_stages(exp, root)
+    digest, records, began = "", [], time.perf_counter()
+    for k, stage in enumerate(stages, 1):
+        run_dir = root / stage.name
+        command = stage.command(python, run_dir, _slot_cache(root))
+        digest = _digest(digest, stage, command)
+        card_path = run_dir / STAGE_CARD
+        card = json.loads(card_path.read_text()) if card_path.exists() else None
+        if card is not None and card["hash"] != digest:
+            raise RuntimeError(
+                f"stage {stage.name} in {root} was run with other settings (hash {card['hash']}, now {digest}); "
+                f"run the pipeline into another directory (hydra.run.dir=...) or delete {run_dir} and what follows it"
+            )
+        if card is not None:
+            log(f"[{k}/{len(stages)}] {stage.name}: done before in {card['seconds']:.0f} s, skipped")
+            records.append({"stage": stage.name, "status": "skipped", "seconds": card["seconds"]})
+            continue
+        if stage.name in TRAINING and (run_dir / CHECKPOINT).exists():
+            command.insert(-1, "resume=true")  # an interrupted run continues from its checkpoint
+        log(f"[{k}/{len(stages)}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
+        start = time.perf_counter()
+        result = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
+        seconds = time.perf_counter() - start
+        if result.returncode != 0:
+            raise RuntimeError(f"stage {stage.name} failed after {seconds:.0f} s: {' '.join(command)}\n{result.stderr[-3000:]}")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        card_path.write_text(json.dumps({"hash": digest, "seconds": seconds, "command": command}, indent=1))
+        log(f"[{k}/{len(stages)}] {stage.name}: done in {seconds:.0f} s")
+        records.append({"stage": stage.name, "status": "ran", "seconds": seconds})
+    return records

@@ -1,0 +1,88 @@
+"""``dry_run=true``: compose every stage's config exactly as the pipeline would run it, build every model
+at full size, print parameter counts and planned steps, and check that the settings agree (slots vs.
+the task's entities, windows and chunks vs. the episode length, the planner's budget) without training."""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig, OmegaConf
+
+from worlddp.envs import get_task
+from worlddp.modules.backbones import DinoV2, PixelPatches
+from worlddp.pipeline import REPO, _value, rendition_of
+from worlddp.planning import PlannerConfig
+from worlddp.train.oce_stage import build_oce
+from worlddp.train.policy_stage import build_policy
+from worlddp.train.world_model_stage import build_contact_head, build_world_model
+
+
+def composed(config_name: str, overrides: list[str], resolve: bool = True) -> DictConfig:
+    """A recipe's config for these overrides, composed by Hydra (inside a Hydra app, or not)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        cfg = compose(config_name=config_name, overrides=overrides)
+    else:
+        with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+            cfg = compose(config_name=config_name, overrides=overrides)
+    if resolve:
+        OmegaConf.resolve(cfg)
+    return cfg
+
+
+def _params(model) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def dry_run(exp: DictConfig, log=print) -> list[dict]:
+    if OmegaConf.is_missing(exp, "weights"):
+        exp.weights = "NOT-NEEDED-FOR-A-DRY-RUN"
+    spec = get_task(exp.task)
+    episode_len = int(_value(list(exp.collect), "episode_len", "200"))
+    image_size = int(rendition_of(exp).split("px-")[0])
+    train = lambda stage, extra: composed("train", [f"stage={stage}", "data=DRY", "slots=DRY", *extra])  # noqa: E731
+    oce_cfg = train("oce", [*exp.backbone, *exp.oce])
+    backbone = DinoV2() if oce_cfg.backbone.name == "dinov2" else PixelPatches(oce_cfg.backbone.patch_size or 4)
+    if image_size % backbone.patch_size:
+        raise ValueError(f"render image_size={image_size} is not a multiple of the {oce_cfg.backbone.name} patch size {backbone.patch_size}")
+    grid = image_size // backbone.patch_size
+    oce = build_oce(oce_cfg, spec.entities, backbone.feature_dim, grid * grid)  # checks slots vs. entities
+    slot_card = {"num_slots": oce_cfg.oce.num_slots, "slot_dim": oce_cfg.oce.slot_dim}
+    dyn_cfg = train("dynamics", list(exp.dynamics))
+    world = build_world_model(dyn_cfg, slot_card)
+    if dyn_cfg.dynamics.window > episode_len:
+        raise ValueError(f"dynamics.window={dyn_cfg.dynamics.window} is longer than collect episode_len={episode_len}")
+    if dyn_cfg.dynamics.window - 1 > world.encoder.cfg.max_len:
+        raise ValueError(f"dynamics.window={dyn_cfg.dynamics.window} needs chunks of up to {dyn_cfg.dynamics.window - 1} actions, "
+                         f"the action encoder's max_len is {world.encoder.cfg.max_len}")
+    contact_cfg = train("contact", list(exp.contact))
+    in_dim = slot_card["num_slots"] * slot_card["slot_dim"] if contact_cfg.contact.input == "slots" else backbone.feature_dim
+    contact = build_contact_head(contact_cfg, in_dim, len(spec.objects))
+    policy_cfg = train("policy", list(exp.policy))
+    policy = build_policy(policy_cfg, slot_card)
+    if policy.cfg.horizon >= episode_len:
+        raise ValueError(f"policy.horizon={policy.cfg.horizon} must be shorter than collect episode_len={episode_len}")
+    rows = [
+        {"stage": "oce", "model": f"backbone {oce_cfg.backbone.name} (frozen)", "params": _params(backbone), "steps": 0, "batch": 0},
+        {"stage": "oce", "model": f"OCE {slot_card['num_slots']} x {slot_card['slot_dim']}", "params": _params(oce),
+         "steps": oce_cfg.train.steps, "batch": oce_cfg.batch_size},
+        {"stage": "dynamics", "model": f"action encoder + CDiT depth {dyn_cfg.dynamics.depth}", "params": _params(world),
+         "steps": dyn_cfg.train.steps, "batch": dyn_cfg.batch_size},
+        {"stage": "contact", "model": "contact head", "params": _params(contact), "steps": contact_cfg.train.steps, "batch": contact_cfg.batch_size},
+        {"stage": "policy", "model": f"DP{policy.cfg.horizon} depth {policy.cfg.depth}", "params": _params(policy.net),
+         "steps": policy_cfg.train.steps, "batch": policy_cfg.batch_size},
+    ]
+    for task in [exp.task, *exp.also_evaluate]:
+        if get_task(task).objects != spec.objects:
+            raise ValueError(f"also_evaluate task {task} has other objects than {exp.task}, whose models the pipeline trains")
+        for name in exp.planners:
+            planner = PlannerConfig.from_config(composed("evaluate", [f"task={task}", f"planner={name}", "policy_run=DRY"]).planner)
+            rows.append({"stage": f"eval {task}", "model": f"planner {name}: T={planner.planning_horizon} Q={planner.num_candidates} "
+                         f"M={planner.top_k} L={planner.optim_steps} sigma={planner.sigma} lambda={planner.lambda_plan}",
+                         "params": 0, "steps": 0, "batch": 0})
+    log(f"experiment {exp.name}: task {exp.task}, {image_size} px, episodes of {episode_len} steps — every model built, settings agree")
+    log("| stage | model | parameters | steps | batch |")
+    log("|---|---|---|---|---|")
+    for r in rows:
+        log(f"| {r['stage']} | {r['model']} | {r['params'] / 1e6:.2f} M | {r['steps'] or '–'} | {r['batch'] or '–'} |")
+    return rows

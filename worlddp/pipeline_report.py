@@ -1,0 +1,65 @@
+"""The pipeline's ``report.md``: success table, stage times, learning curves of every stage, pictures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from worlddp.eval.figures import bar_chart, line_chart
+from worlddp.eval.report import comparison_table, gather
+from worlddp.pipeline import STAGE_CARD
+
+CURVES = {  # stage: (title, the validation scalars plotted)
+    "oce": ("OCE: validation mask IoU", ["miou", "iou_robot", "iou_background"]),
+    "dynamics": ("world model: open-loop error / copying", ["error_ratio_1", "error_ratio_3"]),
+    "contact": ("contact head: validation AUROC", None),  # every auroc_* scalar
+    "policy": ("DP: sampled-chunk MSE / baseline chunk", ["ratio_to_zero", "ratio_to_mean"]),
+}
+
+
+def _read_curve(path: Path) -> tuple[list[float], list[float]]:
+    rows = [line.split(",") for line in path.read_text().splitlines() if line.strip()]
+    return [float(r[0]) for r in rows], [float(r[1]) for r in rows]
+
+
+def _curves(stage_dir: Path, stage: str, names: list[str] | None) -> dict:
+    scalars = stage_dir / stage / "scalars" / "val"
+    if not scalars.exists():
+        return {}
+    files = sorted(scalars.glob("auroc_*.csv")) if names is None else [scalars / f"{n}.csv" for n in names]
+    return {f.stem: _read_curve(f) for f in files if f.exists()}
+
+
+def write_pipeline_report(root: Path, experiment: str) -> Path:
+    lines = [f"# WorldDP pipeline: experiment {experiment}", ""]
+    runs = gather([p for p in sorted(root.glob("eval-*")) if p.is_dir()])
+    if runs:
+        table, values = comparison_table(runs)
+        lines += ["## Success rate (%), paper criterion", "", table, "![success](success.png)", ""]
+        names = [f"{label} / {task}" for label, row in values.items() for task in row]
+        bar_chart("success rate (paper criterion)", names, [v / 100 for row in values.values() for v in row.values()]).save(root / "success.png")
+        lines += ["| run | success | OGBench success | plans | median s / plan | max s / plan | device |", "|---|---|---|---|---|---|---|"]
+        for r in runs:
+            median = "–" if r.get("plan_seconds_median") is None else f"{r['plan_seconds_median']:.1f}"
+            peak = "–" if r.get("plan_seconds_max") is None else f"{r['plan_seconds_max']:.1f}"
+            lines.append(f"| {Path(r['run']).name} | {r['success']:.2f} | {r['success_ogbench']:.2f} | {r['plans']} | {median} | {peak} | {r['device']} |")
+        lines.append("")
+    cards = {p.parent.name: json.loads(p.read_text()) for p in sorted(root.glob(f"*/{STAGE_CARD}"))}
+    if cards:
+        total = sum(c["seconds"] for c in cards.values())
+        lines += ["## Time per stage", "", "| stage | seconds |", "|---|---|", *[f"| {k} | {c['seconds']:.0f} |" for k, c in cards.items()],
+                  f"| all | {total:.0f} ({total / 60:.1f} min) |", ""]
+    lines += ["## Learning curves (validation)", ""]
+    for stage, (title, names) in CURVES.items():
+        series = _curves(root / stage, stage, names)
+        if series:
+            line_chart(title, series).save(root / f"curve_{stage}.png")
+            lines.append(f"![{stage}](curve_{stage}.png)")
+    lines += ["", "## Pictures", ""]
+    for picture in ("oce/oce_masks.png", "evaluate_wm/rollout.png"):
+        if (root / picture).exists():
+            lines.append(f"![{picture}]({picture})")
+    lines += ["", *[f"- [{gif.parent.name}/{gif.name}]({gif.relative_to(root)})" for gif in sorted(root.glob("eval-*/*.gif"))], ""]
+    path = root / "report.md"
+    path.write_text("\n".join(lines))
+    return path
