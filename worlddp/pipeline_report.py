@@ -44,7 +44,7 @@ def write_pipeline_report(root: Path, experiment: str) -> Path:
             peak = "–" if r.get("plan_seconds_max") is None else f"{r['plan_seconds_max']:.1f}"
             lines.append(f"| {Path(r['run']).name} | {r['success']:.2f} | {r['success_ogbench']:.2f} | {r['plans']} | {median} | {peak} | {r['device']} |")
         lines.append("")
-    cards = {p.parent.name: json.loads(p.read_text()) for p in sorted(root.glob(f"*/{STAGE_CARD}"))}
+    cards = {p.parent.name: json.loads(p.read_text()) for p in sorted(root.glob(f"*/{STAGE_CARD}"), key=lambda p: p.stat().st_mtime)}  # run order
     if cards:
         total = sum(c["seconds"] for c in cards.values())
         lines += ["## Time per stage", "", "| stage | seconds |", "|---|---|", *[f"| {k} | {c['seconds']:.0f} |" for k, c in cards.items()],
