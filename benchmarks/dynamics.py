@@ -9,10 +9,9 @@ cube-triple (5 slots x 128), depth 12, 4 heads, MLP ratio 2, one history frame, 
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
+from timing import median_seconds
 
 from worlddp.modules.dynamics import CDiT, CDiTConfig
 
@@ -23,14 +22,9 @@ def time_rollout(num_slots: int, slot_dim: int, candidates: int, steps: int, rep
     model = CDiT(CDiTConfig(num_slots=num_slots, slot_dim=slot_dim)).eval()
     history = torch.randn(candidates, 1, num_slots, slot_dim)
     latents, gaps = torch.randn(candidates, steps, 32), torch.full((candidates, steps), 25.0)
-    times = []
     with torch.inference_mode():
         model.rollout(history, latents, gaps)  # warm-up
-        for _ in range(repeats):
-            start = time.perf_counter()
-            model.rollout(history, latents, gaps)
-            times.append(1e3 * (time.perf_counter() - start))
-    return statistics.median(times)
+        return 1e3 * median_seconds(lambda: model.rollout(history, latents, gaps), repeats)
 
 
 def main() -> None:

@@ -12,10 +12,9 @@ cube-triple (T=3, Q=600, M=10, L=20 and L=10).
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
+from timing import median_seconds
 from torchrl.modules import CEMPlanner as TorchRLCEM
 
 from worlddp.envs import get_task
@@ -66,15 +65,6 @@ def per_particle_loop(dynamics: CDiT, cost: ObjectCentricCost, start, horizon: i
     return means[0]
 
 
-def seconds(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        began = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - began)
-    return statistics.median(times)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="cube-single", choices=sorted(SLOTS))
@@ -95,9 +85,9 @@ def main() -> None:
     with torch.inference_mode():
         pf(start.clone())  # warm-up
         times = {
-            "pf": seconds(lambda: pf(start.clone()), args.repeats),
-            "torchrl_cem": seconds(lambda: cem(start.clone()), args.repeats),
-            "per_particle_loop": seconds(
+            "pf": median_seconds(lambda: pf(start.clone()), args.repeats),
+            "torchrl_cem": median_seconds(lambda: cem(start.clone()), args.repeats),
+            "per_particle_loop": median_seconds(
                 lambda: per_particle_loop(dynamics, cost, start, args.horizon, args.candidates, args.top_k, args.optim_steps, pf.sigma), 1
             ),
         }
@@ -115,7 +105,7 @@ def main() -> None:
             planner = ParticleFilterPlanner(env, 3, paper["optim_steps"], 600, 10, sigma=paper["sigma"])
             start = start_of(task)
             with torch.inference_mode():
-                print(f"| {task} | L={paper['optim_steps']} | {seconds(lambda: planner(start.clone()), 1):.1f} s |")
+                print(f"| {task} | L={paper['optim_steps']} | {median_seconds(lambda: planner(start.clone()), 1):.1f} s |")
 
 
 if __name__ == "__main__":

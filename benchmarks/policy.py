@@ -11,10 +11,9 @@ not depend on the weights) and the DDIM-100 / DDIM-10 ratio.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import torch
+from timing import median_seconds
 
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 
@@ -25,12 +24,7 @@ def ms_per_chunk(num_slots: int, slot_dim: int, steps: int, repeats: int) -> flo
     policy = DiffusionPolicy(DiffusionPolicyConfig(num_slots=num_slots, slot_dim=slot_dim)).eval()
     context = torch.randn(1, policy.cfg.context_dim)
     policy.sample(context, steps)  # warm-up
-    times = []
-    for _ in range(repeats):
-        began = time.perf_counter()
-        policy.sample(context, steps)
-        times.append(1e3 * (time.perf_counter() - began))
-    return statistics.median(times)
+    return 1e3 * median_seconds(lambda: policy.sample(context, steps), repeats)
 
 
 def main() -> None:

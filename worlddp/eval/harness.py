@@ -21,9 +21,11 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from tqdm import tqdm
 
-from worlddp.envs import keys, make_env
+from worlddp.envs import get_task, keys, make_env
 from worlddp.envs.suites import EpisodeSuite
-from worlddp.policy.hierarchical import PLAN_SECONDS, SUBGOAL, EpisodeSeeding
+from worlddp.eval.figures import save_episode_video
+from worlddp.policy.executor import IS_INIT
+from worlddp.policy.hierarchical import PLAN_SECONDS, SUBGOAL
 
 KEPT = [keys.EPISODE_INDEX, ("next", keys.SUCCESS), ("next", keys.SUCCESS_OGBENCH), ("next", keys.CUBES_PLACED), ("next", keys.BUTTONS_MATCH)]
 VIDEO_KEYS = [keys.PIXELS, keys.GOAL_PIXELS]
@@ -68,11 +70,22 @@ class _EnvFactory:
         return env
 
 
-def seeded(policy: TensorDictModuleBase, seed: int) -> TensorDictModuleBase:
-    """The policy behind per-episode seeding (a no-op wrapper when the policy already seeds)."""
-    if isinstance(policy, TensorDictSequential) and any(isinstance(m, EpisodeSeeding) for m in policy.module):
-        return policy
-    return TensorDictSequential(EpisodeSeeding(seed), policy)
+class EpisodeSeeding(TensorDictModuleBase):
+    """Reseeds torch at the first step of an episode with ``seed + episode_index``, so an episode's random
+    draws (DDIM noise, planner samples) do not depend on which worker runs it or what ran before."""
+
+    def __init__(self, seed: int):
+        super().__init__()
+        self.seed = int(seed)
+        self.in_keys, self.out_keys = [IS_INIT, keys.EPISODE_INDEX], []
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        is_init = tensordict.get(IS_INIT)
+        if is_init.any():
+            episode = tensordict.get(keys.EPISODE_INDEX)[is_init].reshape(-1)[0]
+            torch.manual_seed(self.seed + int(episode))
+        return tensordict
+
 
 
 def run_episodes(method: Method, suite: EpisodeSuite, budget: int, workers: int = 1, seed: int = 0, video_episodes: int = 0, progress: bool = True):
@@ -82,7 +95,7 @@ def run_episodes(method: Method, suite: EpisodeSuite, budget: int, workers: int 
     count = len(suite)
     workers = max(1, min(workers, count))
     rounds = math.ceil(count / workers)
-    policy = seeded(method.policy, seed)
+    policy = TensorDictSequential(EpisodeSeeding(seed), method.policy)
     factories = [_EnvFactory(method, suite, budget, w, workers, seed, threads=1) for w in range(workers)]
     frames = rounds * workers * budget
     if workers == 1:
@@ -146,9 +159,6 @@ def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
 
 
 def evaluate_method(method: Method, suite: EpisodeSuite, budget: int, out_dir: Path, workers: int = 1, seed: int = 0, videos: int = 2) -> dict:
-    from worlddp.envs import get_task
-    from worlddp.eval.figures import save_episode_video
-
     began = time.perf_counter()
     records, frames = run_episodes(method, suite, budget, workers, seed, videos)
     wall = time.perf_counter() - began

@@ -3,10 +3,8 @@ towards the final goal image) and ``worlddp`` (planner subgoals tracked by the d
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from worlddp.data.play_suite import play_suite
 from worlddp.envs import get_task
@@ -26,6 +24,7 @@ from worlddp.policy.hierarchical import (
     HierarchicalPolicy,
     SubgoalScheduler,
 )
+from worlddp.train.trainer import run_config
 
 
 def _check_task(task: str, trained_on: str, what: str) -> None:
@@ -40,7 +39,7 @@ def episode_suite(cfg: DictConfig, task: str) -> EpisodeSuite:
     if cfg.suite == "test":
         suite = generate_suite(task, cfg.episodes, seed=DEFAULT_SUITE_SEED)  # the first episodes of the seeded suite
     elif cfg.suite == "play":
-        data = OmegaConf.load(Path(cfg.policy_run) / ".hydra" / "config.yaml").data
+        data = run_config(cfg.policy_run).data
         suite = play_suite(data, offset=cfg.play_offset, num_episodes=cfg.episodes, seed=cfg.seed)
     else:
         suite = load_suite(cfg.suite, task=task)
@@ -81,7 +80,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
     steps = cfg.steps_per_subgoal or trained.policy.cfg.horizon
     scheduler = SubgoalScheduler(make_planner(planner_cfg, env), trained.encoder, stages, steps, make_seeds(planner_cfg, wm.model.encoder))
     executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps)
-    policy = HierarchicalPolicy(scheduler, executor, seed=cfg.seed)
+    policy = HierarchicalPolicy(scheduler, executor)
     info = {
         "planner": planner_cfg.name, "planning_horizon": planner_cfg.planning_horizon, "num_candidates": planner_cfg.num_candidates,
         "top_k": planner_cfg.top_k, "optim_steps": planner_cfg.optim_steps, "sigma": planner_cfg.sigma, "lambda_plan": planner_cfg.lambda_plan,

@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR, load_oce_run, open_slots
@@ -14,7 +13,7 @@ from worlddp.data.storage import read_json
 from worlddp.envs import get_task, keys
 from worlddp.eval.figures import rollout_sheet
 from worlddp.modules.oce import SLOTS
-from worlddp.train.trainer import load_run
+from worlddp.train.trainer import load_run, run_config
 from worlddp.train.world_model_stage import (
     build_contact_head,
     build_world_model,
@@ -30,7 +29,7 @@ ROLLOUT_STEPS = 4
 
 def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | None, out_dir: Path, batch_size: int = 64) -> dict:
     dynamics_run = Path(dynamics_run)
-    cfg = OmegaConf.load(dynamics_run / ".hydra" / "config.yaml")
+    cfg = run_config(dynamics_run)
     slot_card = read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     oce_cfg, oce, _, _ = load_oce_run(slot_card["source"]["run"])
@@ -44,7 +43,7 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
         metrics |= open_loop_errors(model, windows, horizons=tuple(range(1, ROLLOUT_STEPS + 1)))
         if contact_run is not None:
             objects = get_task(data.task).objects
-            contact_cfg = OmegaConf.load(Path(contact_run) / ".hydra" / "config.yaml")
+            contact_cfg = run_config(contact_run)
             inputs, in_dim = contact_inputs(contact_cfg, slot_card)
             _, head = load_run(contact_run, lambda c: build_contact_head(c, in_dim, len(objects)), "contact")
             metrics |= contact_aurocs(head, inputs, fixed_batches(data.frames(256, split), seed=2), objects)

@@ -6,13 +6,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from omegaconf import OmegaConf
-
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
 from worlddp.data.storage import load_card, read_json
 from worlddp.envs import get_task
 from worlddp.modules.dynamics import ContactHead
-from worlddp.train.trainer import load_run
+from worlddp.train.trainer import load_run, run_config
 from worlddp.train.world_model_stage import (
     WorldModel,
     build_contact_head,
@@ -36,15 +34,13 @@ class TrainedWorldModel:
 
 def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = None) -> TrainedWorldModel:
     """A ``stage=dynamics`` run and, optionally, a ``stage=contact`` run on the same slot cache."""
-    dyn_cfg = OmegaConf.load(Path(dynamics_run) / ".hydra" / "config.yaml") if (Path(dynamics_run) / ".hydra").exists() else None
-    if dyn_cfg is None:
-        raise FileNotFoundError(f"{dynamics_run} is not a recipes/train.py run (no .hydra/config.yaml)")
+    dyn_cfg = run_config(dynamics_run)
     slot_card = read_json(Path(dyn_cfg.data) / SLOT_DIR / dyn_cfg.slots / SLOT_CARD)
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     task = load_card(dyn_cfg.data)["task"]
     out = TrainedWorldModel(task, Path(dyn_cfg.data), dyn_cfg.slots, slot_card, model.requires_grad_(False))
     if contact_run is not None:
-        contact_cfg = OmegaConf.load(Path(contact_run) / ".hydra" / "config.yaml")
+        contact_cfg = run_config(contact_run)
         if (contact_cfg.data, contact_cfg.slots) != (dyn_cfg.data, dyn_cfg.slots):
             raise ValueError(
                 f"contact run {contact_run} was trained on {contact_cfg.data} slots {contact_cfg.slots}, the dynamics run on "

@@ -134,10 +134,10 @@ class ParticleFilterPlanner(SamplingPlanner):
         sigma: float = 1.0,
         keep_means: bool = True,
         init_means_key: NestedKey = INIT_MEANS,
-        reward_key: NestedKey = ("next", "reward"),
-        action_key: NestedKey = "action",
+        **kwargs,
     ):
-        super().__init__(env, planning_horizon, optim_steps, num_candidates, top_k, reward_key, action_key)
+        """``kwargs``: ``reward_key`` and ``action_key``, as TorchRL's planners."""
+        super().__init__(env, planning_horizon, optim_steps, num_candidates, top_k, **kwargs)
         self.sigma, self.keep_means, self.init_means_key = float(sigma), keep_means, init_means_key
         self.in_keys = [*self.in_keys, init_means_key]
         self.out_keys = [*self.out_keys, PARTICLES]

@@ -97,7 +97,11 @@ class SubgoalScheduler(TensorDictModuleBase):
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         lead = tensordict.batch_size
-        flat = lambda key: tensordict.get(key).reshape(-1, *tensordict.get(key).shape[len(lead) :])  # noqa: E731  (B, ...)
+
+        def flat(key) -> torch.Tensor:  # (*lead, ...) -> (B, ...)
+            value = tensordict.get(key)
+            return value.reshape(-1, *value.shape[len(lead) :])
+
         init = flat(IS_INIT).squeeze(-1)
         planned, goal, target = flat(PLANNED).clone(), flat(GOAL).clone(), flat(TARGET).clone()
         index, count, stage = flat(INDEX).clone(), flat(COUNT).clone(), flat(STAGE).clone()
@@ -122,30 +126,13 @@ class SubgoalScheduler(TensorDictModuleBase):
         return tensordict
 
 
-class EpisodeSeeding(TensorDictModuleBase):
-    """Reseeds torch at the first step of an episode with ``seed + episode_index``, so an episode's random
-    draws (DDIM noise, planner samples) do not depend on which worker runs it or what ran before."""
-
-    def __init__(self, seed: int):
-        super().__init__()
-        self.seed = int(seed)
-        self.in_keys, self.out_keys = [IS_INIT, keys.EPISODE_INDEX], []
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        is_init = tensordict.get(IS_INIT)
-        if is_init.any():
-            episode = tensordict.get(keys.EPISODE_INDEX)[is_init].reshape(-1)[0]
-            torch.manual_seed(self.seed + int(episode))
-        return tensordict
-
-
 class HierarchicalPolicy(TensorDictSequential):
-    """Episode seeding -> subgoal scheduler (planner) -> diffusion-policy executor tracking the subgoal."""
+    """Subgoal scheduler (planner) -> diffusion-policy executor tracking the subgoal."""
 
-    def __init__(self, scheduler: SubgoalScheduler, executor: ChunkExecutor, seed: int = 0):
+    def __init__(self, scheduler: SubgoalScheduler, executor: ChunkExecutor):
         if executor.goal_key != SUBGOAL:
             raise ValueError(f"the executor must track the scheduler's subgoal: build it with goal_key={SUBGOAL}")
-        super().__init__(EpisodeSeeding(seed), scheduler, executor)
+        super().__init__(scheduler, executor)
         self.scheduler, self.executor = scheduler, executor
 
     def primer(self) -> TensorDictPrimer:

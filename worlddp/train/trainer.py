@@ -15,22 +15,27 @@ from typing import Callable
 
 import torch
 import torch.nn as nn
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tqdm import tqdm
 
 CHECKPOINT = "last.pt"
 
 
+def run_config(run: str | Path) -> DictConfig:
+    """The resolved Hydra config a recipe run saved (``RUN/.hydra/config.yaml``)."""
+    path = Path(run) / ".hydra" / "config.yaml"
+    if not path.exists():
+        raise FileNotFoundError(f"{run} is not a recipe run directory (no .hydra/config.yaml)")
+    return OmegaConf.load(path)
+
+
 def load_run(run: str | Path, build: Callable, stage: str | None = None):
     """(config, model) of a finished recipe run: ``build(cfg)`` makes the model, ``last.pt`` fills it."""
-    from omegaconf import OmegaConf
-
-    run = Path(run)
-    config_path, checkpoint = run / ".hydra" / "config.yaml", run / CHECKPOINT
-    for path in (config_path, checkpoint):
-        if not path.exists():
-            raise FileNotFoundError(f"{run} is not a finished {f'stage={stage} ' if stage else ''}run (no {path.relative_to(run)})")
-    cfg = OmegaConf.load(config_path)
+    run, cfg = Path(run), run_config(run)
+    checkpoint = run / CHECKPOINT
+    if not checkpoint.exists():
+        raise FileNotFoundError(f"{run} is not a finished {f'stage={stage} ' if stage else ''}run (no {CHECKPOINT})")
     if stage is not None and cfg.get("stage") != stage:
         raise ValueError(f"{run} is a stage={cfg.get('stage')} run, not stage={stage}")
     model = build(cfg)
