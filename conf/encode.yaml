@@ -1,4 +1,12 @@
-# python recipes/encode.py data=DIR run=OCE_RUN_DIR
+# python recipes/encode.py data=DIR run=OCE_RUN_DIR                       (slots of a trained OCE)
+# python recipes/encode.py data=DIR states=patches rendition=64px-fast pool=4 backbone=pixels
+#                                                                        (pooled patch features: DINO-WM, w/o OCE)
+defaults:
+  - backbone: pixels
+  - _self_
 data: ???
-run: ???          # the hydra run directory of a finished `recipes/train.py stage=oce`
+states: slots     # slots | patches
+run: null         # states=slots: the hydra run directory of a finished `recipes/train.py stage=oce`
+rendition: 64px-fast  # states=patches: the rendition whose feature cache is pooled (recipes/cache_features.py)
+pool: 4           # states=patches: average pool x pool blocks of the patch grid (1 = every patch, as DINO-WM)
 batch_size: 256

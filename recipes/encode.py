@@ -1,6 +1,8 @@
-"""Write the trained OCE's slots of every frame into the dataset, for the later stages.
+"""Write per-frame states into the dataset for the later stages: the trained OCE's slots, or the pooled
+patch features of the frozen backbone (the patch-level baselines).
 
     python recipes/encode.py data=data/cube-single run=outputs/oce-run
+    python recipes/encode.py data=data/cube-single states=patches rendition=64px-fast pool=4 backbone=pixels
 """
 
 from __future__ import annotations
@@ -10,14 +12,24 @@ import torch
 from omegaconf import DictConfig
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from worlddp.data.patch_states import encode_patch_states
 from worlddp.data.slots import encode_slots
+from worlddp.modules.backbones import make_backbone
 
 
 @hydra.main(config_path="../conf", config_name="encode", version_base="1.3")
 def main(cfg: DictConfig):
     torch.set_num_threads(1)
-    directory = encode_slots(cfg.data, cfg.run, batch_size=cfg.batch_size)
-    print(f"slots written to {directory}")
+    if cfg.states == "slots":
+        if cfg.run is None:
+            raise ValueError("states=slots needs run=OCE_RUN (a finished recipes/train.py stage=oce run)")
+        directory = encode_slots(cfg.data, cfg.run, batch_size=cfg.batch_size)
+    elif cfg.states == "patches":
+        backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
+        directory = encode_patch_states(cfg.data, cfg.rendition, backbone, cfg.pool, cfg.backbone.weights)
+    else:
+        raise ValueError(f"states={cfg.states!r} is not one of slots, patches")
+    print(f"states written to {directory}")
     return directory
 
 

@@ -167,11 +167,12 @@ class PlayData:
         return self._buffer(FrameSampler(self.slots(split), self.episode_len), batch_size)
 
     def dynamics_windows(
-        self, batch_size: int, split: str = "train", n_frames: int = 5, window: int = 100
+        self, batch_size: int, split: str = "train", n_frames: int = 5, window: int = 100, stride: int | None = None
     ) -> ReplayBuffer:
-        """``batch_size`` windows of ``n_frames`` increasing frames within ``window`` steps: (B, n) samples."""
-        sampler = DynamicsWindowSampler(self.slots(split), self.episode_len, n_frames, window)
-        max_len = min(window, self.episode_len) - 1
+        """``batch_size`` windows of ``n_frames`` increasing frames within ``window`` steps (or every
+        ``stride`` steps): (B, n) samples."""
+        sampler = DynamicsWindowSampler(self.slots(split), self.episode_len, n_frames, window, stride)
+        max_len = stride if stride is not None else min(window, self.episode_len) - 1
         chunks = _DynamicsChunks(self._columns.get(dk.ACTION), n_frames, max_len)
         return self._buffer(sampler, batch_size * n_frames, chunks)
 

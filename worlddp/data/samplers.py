@@ -55,23 +55,31 @@ class FrameSampler(_EpisodeSampler):
 
 
 class DynamicsWindowSampler(_EpisodeSampler):
-    """``n_frames`` frames at random strictly increasing steps inside a ``window``-step span of one episode.
+    """``n_frames`` frames at random strictly increasing steps inside a ``window``-step span of one episode,
+    or, with ``stride``, every ``stride`` steps (DINO-WM and LeWM train on fixed action chunks).
 
     ``batch_size`` counts frames and must be a multiple of ``n_frames``; rows come window by window.
     """
 
-    def __init__(self, slots: torch.Tensor, episode_len: int, n_frames: int = 5, window: int = 100):
+    def __init__(self, slots: torch.Tensor, episode_len: int, n_frames: int = 5, window: int = 100, stride: int | None = None):
         super().__init__(slots, episode_len)
         if not 2 <= n_frames <= min(window, episode_len):
             raise ValueError(
                 f"n_frames={n_frames} must be between 2 and min(window={window}, episode_len={episode_len})"
             )
-        self.n_frames, self.window = n_frames, window
+        if stride is not None and not 1 <= stride * (n_frames - 1) < episode_len:
+            raise ValueError(f"stride={stride} x (n_frames - 1) = {stride * (n_frames - 1)} must be in 1..episode_len - 1 = {episode_len - 1}")
+        self.n_frames, self.window, self.stride = n_frames, window, stride
 
     def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         if batch_size % self.n_frames:
             raise ValueError(f"batch_size={batch_size} is not a multiple of n_frames={self.n_frames}")
         count, n = batch_size // self.n_frames, self.n_frames
+        if self.stride is not None:
+            span = self.stride * (n - 1)
+            first = (self._rand(count) * (self.episode_len - span)).long()
+            steps = first[:, None] + self.stride * torch.arange(n)  # (count, n)
+            return (self._draw_slots(count)[:, None] * self.episode_len + steps).reshape(-1), {}
         span = min(self.window, self.episode_len)
         # first frame: anywhere that leaves room for the n - 1 later ones in the episode
         first = (self._rand(count) * (self.episode_len - n + 1)).long()
