@@ -32,6 +32,8 @@ class DiffusionPolicyConfig:
     dropout: float = 0.3  # attention dropout, as Chi et al.'s transformer configs
     train_steps: int = 100
     inference_steps: int = 10
+    sample_dim: int = ACTION_DIM  # size of one generated token: an action (5), or a slot (HECRL*'s subgoals)
+    causal: bool = True  # causal self-attention over the generated tokens (time-ordered actions)
 
     @property
     def context_dim(self) -> int:
@@ -81,13 +83,14 @@ def step_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
 
 
 class ChunkDenoiser(nn.Module):
-    """eps-prediction network: noisy chunk (B, H, 5), steps (B,), context (B, C) -> noise (B, H, 5)."""
+    """eps-prediction network: noisy chunk (B, H, s), steps (B,), context (B, C) -> noise (B, H, s), with
+    s = ``cfg.sample_dim`` (5 for action chunks)."""
 
     def __init__(self, cfg: DiffusionPolicyConfig):
         super().__init__()
         self.cfg = cfg
         h = cfg.hidden
-        self.action_in = nn.Linear(ACTION_DIM, h)
+        self.action_in = nn.Linear(cfg.sample_dim, h)
         self.action_position = nn.Parameter(torch.zeros(1, cfg.horizon, h))
         self.context_in = nn.Linear(cfg.context_dim, h)
         self.memory_position = nn.Parameter(torch.zeros(1, 2, h))  # [step token, context token]
@@ -95,9 +98,9 @@ class ChunkDenoiser(nn.Module):
         layer = nn.TransformerDecoderLayer(h, cfg.heads, 4 * h, dropout=cfg.dropout, activation="gelu", batch_first=True, norm_first=True)
         self.decoder = nn.TransformerDecoder(layer, cfg.depth)
         self.norm = nn.LayerNorm(h)
-        self.out = nn.Linear(h, ACTION_DIM)
+        self.out = nn.Linear(h, cfg.sample_dim)
         causal = torch.triu(torch.ones(cfg.horizon, cfg.horizon, dtype=torch.bool), diagonal=1)  # True = blocked
-        self.register_buffer("causal_mask", causal, persistent=False)
+        self.register_buffer("causal_mask", causal if cfg.causal else torch.zeros_like(causal), persistent=False)
         nn.init.normal_(self.action_position, std=0.02)
         nn.init.normal_(self.memory_position, std=0.02)
 
@@ -110,19 +113,20 @@ class ChunkDenoiser(nn.Module):
 
 
 class Normalizer(nn.Module):
-    """Training-set statistics: actions to [-1, 1] by their per-dimension range, the context to zero mean
-    and unit variance. Buffers, so they travel in the checkpoint."""
+    """Training-set statistics: samples (actions) to [-1, 1] by their per-dimension range, the context to
+    zero mean and unit variance. Buffers, so they travel in the checkpoint."""
 
-    def __init__(self, context_dim: int):
+    def __init__(self, context_dim: int, sample_dim: int = ACTION_DIM):
         super().__init__()
-        self.register_buffer("action_low", -torch.ones(ACTION_DIM))
-        self.register_buffer("action_high", torch.ones(ACTION_DIM))
+        self.sample_dim = sample_dim
+        self.register_buffer("action_low", -torch.ones(sample_dim))
+        self.register_buffer("action_high", torch.ones(sample_dim))
         self.register_buffer("context_mean", torch.zeros(context_dim))
         self.register_buffer("context_std", torch.ones(context_dim))
 
     def fit(self, actions: torch.Tensor, contexts: torch.Tensor) -> Normalizer:
-        """From (..., 5) actions and (..., C) contexts of the training set."""
-        actions, contexts = actions.reshape(-1, ACTION_DIM), contexts.reshape(-1, contexts.shape[-1])
+        """From (..., s) samples and (..., C) contexts of the training set."""
+        actions, contexts = actions.reshape(-1, self.sample_dim), contexts.reshape(-1, contexts.shape[-1])
         low, high = actions.amin(0), actions.amax(0)
         wide = (high - low) > 1e-6  # a constant dimension keeps the default [-1, 1] range
         self.action_low.copy_(torch.where(wide, low, self.action_low))
@@ -149,8 +153,9 @@ def policy_context(slots: torch.Tensor, goal_slots: torch.Tensor, ee_pos: torch.
 class DiffusionPolicy(nn.Module):
     """The denoiser, its EMA copy (used for sampling in eval mode), the schedule and the normaliser.
 
-    ``loss(context, chunk)`` is the DDPM epsilon-MSE on raw (B, C) contexts and (B, H, 5) chunks;
-    ``sample(context)`` returns raw (B, H, 5) chunks by DDIM.
+    ``loss(context, chunk)`` is the DDPM epsilon-MSE on raw (B, C) contexts and (B, H, s) chunks;
+    ``sample(context)`` returns raw (B, H, s) chunks by DDIM (s = 5: actions; HECRL*'s subgoal
+    generator is the same model over the N slots of a frame, s = d).
     """
 
     def __init__(self, cfg: DiffusionPolicyConfig, ema_decay: float = 0.9999, ema_power: float = 0.75):
@@ -160,7 +165,7 @@ class DiffusionPolicy(nn.Module):
         self.ema = ChunkDenoiser(cfg).requires_grad_(False)
         self.ema.load_state_dict(self.net.state_dict())
         self.schedule = NoiseSchedule(cfg.train_steps)
-        self.normalizer = Normalizer(cfg.context_dim)
+        self.normalizer = Normalizer(cfg.context_dim, cfg.sample_dim)
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
 
     def loss(self, context: torch.Tensor, chunk: torch.Tensor) -> torch.Tensor:
@@ -182,7 +187,7 @@ class DiffusionPolicy(nn.Module):
     def sample(self, context: torch.Tensor, steps: int | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
         net = self.net if self.training else self.ema
         cond = self.normalizer.context(context)
-        x = torch.randn(context.shape[0], self.cfg.horizon, ACTION_DIM, generator=generator, device=context.device)
+        x = torch.randn(context.shape[0], self.cfg.horizon, self.cfg.sample_dim, generator=generator, device=context.device)
         times = self.schedule.timesteps(steps or self.cfg.inference_steps)
         for i, t in enumerate(times):
             eps = net(x, torch.full((x.shape[0],), t, device=x.device), cond)
