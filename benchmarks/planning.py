@@ -2,11 +2,12 @@
 the paper's per-particle loop (Algorithm 1 as written), on one world model (paper-size CDiT, random
 weights: the time does not depend on them) with the contact term in the cost.
 
-    python benchmarks/planning.py [--task cube-single] [--optim-steps 3] [--threads 1] [--full]
+    python benchmarks/planning.py [--task cube-single] [--optim-steps 3] [--threads 1] [--full] [--compile]
 
 Prints seconds per plan (median of ``repeats``; the loop runs once) and the ratios PF / CEM and
 loop / PF. ``--full`` also times one plan of the PF at the paper's settings for cube-single and
-cube-triple (T=3, Q=600, M=10, L=20 and L=10).
+cube-triple (T=3, Q=600, M=10, L=20 and L=10). ``--compile`` also times the PF with the CDiT step
+under ``torch.compile`` (``planner.compile=true``), its first (compiling) call apart.
 """
 
 from __future__ import annotations
@@ -32,14 +33,14 @@ PAPER = {"cube-single": dict(sigma=1.0, optim_steps=20, lambda_plan=0.1), "cube-
 GAP = 30.0
 
 
-def world(task: str, lambda_plan: float) -> tuple[LatentEnv, CDiT, ObjectCentricCost]:
+def world(task: str, lambda_plan: float, compile: bool = False) -> tuple[LatentEnv, CDiT, ObjectCentricCost]:
     torch.manual_seed(0)
     n, d = SLOTS[task]
     objects = len(get_task(task).objects)
     dynamics = CDiT(CDiTConfig(num_slots=n, slot_dim=d)).eval()
     head = ContactHead(ContactHeadConfig(num_objects=objects), in_dim=n * d)
     cost = ObjectCentricCost(head, lambda s: s.flatten(-2), lambda_plan)
-    return LatentEnv(dynamics, objects, cost, gap=GAP), dynamics, cost
+    return LatentEnv(dynamics, objects, cost, gap=GAP, compile=compile), dynamics, cost
 
 
 def start_of(task: str):
@@ -75,6 +76,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--full", action="store_true", help="also time full plans at the paper's settings")
+    parser.add_argument("--compile", action="store_true", help="also time the PF with torch.compile of the CDiT step")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     budget = dict(planning_horizon=args.horizon, optim_steps=args.optim_steps, num_candidates=args.candidates, top_k=args.top_k)
@@ -98,6 +100,14 @@ def main() -> None:
     for name, value in times.items():
         print(f"| {name} | {value:.2f} |")
     print(f"pf / torchrl_cem: {times['pf'] / times['torchrl_cem']:.2f}x   per_particle_loop / pf: {times['per_particle_loop'] / times['pf']:.1f}x")
+    if args.compile:
+        compiled_env, _, _ = world(args.task, PAPER[args.task]["lambda_plan"], compile=True)
+        compiled = ParticleFilterPlanner(compiled_env, sigma=PAPER[args.task]["sigma"], **budget)
+        with torch.inference_mode():
+            first = median_seconds(lambda: compiled(start.clone()), 1)  # compiles
+            seconds = median_seconds(lambda: compiled(start.clone()), args.repeats)
+        print(f"| pf, compiled CDiT step | {seconds:.2f} | (first call, compiling: {first:.1f} s)")
+        print(f"pf compiled / pf eager: {seconds / times['pf']:.2f}x")
     if args.full:
         print("full plans at the paper's settings (T=3, Q=600, M=10):")
         for task, paper in PAPER.items():

@@ -41,9 +41,9 @@ def tiny_worlddp(task: str, stages=None, steps_per_subgoal: int = 3, horizon: in
     cdit = CDiT(CDiTConfig(num_slots=n, slot_dim=DIM, latent_dim=4, depth=1, heads=2, max_context=1))
     cost = ObjectCentricCost(ContactHead(ContactHeadConfig(hidden=8, num_objects=n - 2), n * DIM), flatten_slots, 0.1)
     planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, cost, latent_dim=4, gap=5), horizon, 1, 8, 2)
-    from worlddp.policy.hierarchical import DEFAULT_STAGES
+    from worlddp.policy.hierarchical import DEFAULT_STAGES, PlannedSubgoals
 
-    scheduler = SubgoalScheduler(planner, encoder, stages or DEFAULT_STAGES[task], steps_per_subgoal)
+    scheduler = SubgoalScheduler(PlannedSubgoals(planner, stages or DEFAULT_STAGES[task]), encoder, steps_per_subgoal)
     dp = DiffusionPolicy(DiffusionPolicyConfig(num_slots=n, slot_dim=DIM, horizon=4, hidden=16, depth=1, heads=2, inference_steps=2))
     return HierarchicalPolicy(scheduler, ChunkExecutor(dp, encoder, goal_key=SUBGOAL))
 

@@ -17,3 +17,4 @@ history: 1           # frames of slot history in the latent state
 keep_means: true     # the particles are candidates of the next step too (pseudo-code: false)
 seeds: true          # keypoint seeds through the action encoder (false: zero means)
 temperature: 1.0     # unused by the PF
+compile: false       # torch.compile the CDiT step (benchmarks/planning.py --compile)

@@ -39,6 +39,7 @@ class PlannerConfig:
     keep_means: bool = True  # PF: the particles are candidates of the next step too
     seeds: bool = True  # PF: keypoint seeds through the action encoder (else zero means)
     temperature: float = 1.0  # MPPI
+    compile: bool = False  # torch.compile the CDiT step of the latent env
 
     def __post_init__(self):
         if self.name not in PLANNERS:
@@ -56,10 +57,17 @@ class PlannerConfig:
         return cls(**{k: v for k, v in values.items() if k in names})
 
 
-def make_latent_env(cfg: PlannerConfig, dynamics: CDiT, num_objects: int, contact_head=None, contact_input=None) -> LatentEnv:
-    """The latent env with the object-centric cost (contact term only when a head is given)."""
+def make_latent_env(
+    cfg: PlannerConfig, dynamics: CDiT, num_objects: int, contact_head=None, contact_input=None,
+    raw_actions: ActionEncoder | None = None, object_tokens: bool = True,
+) -> LatentEnv:
+    """The latent env with the object-centric cost (contact term only when a head is given); with
+    ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps."""
     cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan)
-    return LatentEnv(dynamics, num_objects, cost, history=cfg.history, gap=cfg.gap, latent_dim=dynamics.cfg.latent_dim)
+    return LatentEnv(
+        dynamics, num_objects, cost, history=cfg.history, gap=cfg.gap, latent_dim=dynamics.cfg.latent_dim,
+        action_encoder=raw_actions, object_tokens=object_tokens, compile=cfg.compile,
+    )
 
 
 def make_planner(cfg: PlannerConfig, env: LatentEnv) -> SamplingPlanner:

@@ -63,7 +63,7 @@ class ObjectCentricCost(nn.Module):
         return cost
 
 
-TargetChoice = str | int | Sequence[int]  # "all", "most_changed", an object index or a list of them
+TargetChoice = str | int | Sequence[int]  # "all", "most_changed", "image", an object index or a list of them
 
 
 def most_changed_object(start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
@@ -72,15 +72,23 @@ def most_changed_object(start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor
     return delta.argmax(-1)
 
 
-def select_targets(start: torch.Tensor, goal: torch.Tensor, target: TargetChoice) -> tuple[torch.Tensor, torch.Tensor]:
-    """The cost's ``target_mask`` (..., N) and ``contact_ref`` (..., O) for start/goal slots (..., N, d).
+def select_targets(start: torch.Tensor, goal: torch.Tensor, target: TargetChoice, num_objects: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The cost's ``target_mask`` (..., N) and ``contact_ref`` (..., O) for start/goal states (..., N, d).
 
     ``target``: ``"all"`` objects, ``"most_changed"`` (the object with the largest slot change, used for
-    scene-direct), an object index, or a list of indices (e.g. the two buttons of scene-composite).
+    scene-direct), an object index, a list of indices (e.g. the two buttons of scene-composite), or
+    ``"image"``: every token (robot and background slots too, or every patch of a patch state), the
+    paper's image-embedding cost ablation. ``num_objects`` (default N - 2) sizes the contact reference;
+    give it for states whose tokens are not robot, background and objects (patches: only ``"image"``).
     """
     lead, n = start.shape[:-2], start.shape[-2]
-    num_objects = n - FIRST_OBJECT_SLOT
+    object_tokens = num_objects is None or num_objects == n - FIRST_OBJECT_SLOT
+    num_objects = n - FIRST_OBJECT_SLOT if num_objects is None else num_objects
     ref = torch.zeros(*lead, num_objects, device=start.device)
+    if target == "image":
+        return torch.ones(*lead, n, device=start.device), ref.fill_(1.0)
+    if not object_tokens:
+        raise ValueError(f"target={target!r} needs object slots, but these states have {n} tokens for {num_objects} objects (patches?): use target 'image'")
     if target == "all":
         ref.fill_(1.0)
     elif target == "most_changed":
@@ -88,7 +96,7 @@ def select_targets(start: torch.Tensor, goal: torch.Tensor, target: TargetChoice
     else:
         chosen = [target] if isinstance(target, int) else list(target)
         if isinstance(target, str) or not chosen or any(not 0 <= i < num_objects for i in chosen):
-            raise ValueError(f"target={target!r}: use 'all', 'most_changed' or object indices in 0..{num_objects - 1}")
+            raise ValueError(f"target={target!r}: use 'all', 'most_changed', 'image' or object indices in 0..{num_objects - 1}")
         ref[..., chosen] = 1.0
     mask = torch.cat([torch.zeros(*lead, FIRST_OBJECT_SLOT, device=start.device), ref], dim=-1)  # (..., N)
     return mask, ref

@@ -1,7 +1,9 @@
 """``LatentEnv``: the world model as a TorchRL env that any sum-of-rewards planner can roll out.
 
 State: the slot history ``(history, N, d)`` and the running maximum of the predicted contact
-probabilities ``(O,)``; action: one latent action (a chunk of ``gap`` env steps); static observations:
+probabilities ``(O,)``; action: one latent action (a chunk of ``gap`` env steps), or, given the action
+encoder, the raw chunk itself (``gap`` x 5 flattened, encoded inside the step: planners that optimise
+raw actions, as DINO-WM, LeWM and WorldDP "w/o DP"); static observations:
 the goal slots, the target-object mask over slots and the contact reference. One step is a
 ``TensorDictSequential``: cost before, CDiT step, contact update, cost after, reward. The reward
 telescopes the terminal cost, r_t = C(s_{t-1}) - C(s_t), so ranking candidates by summed reward ranks
@@ -17,7 +19,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.data import Binary, Composite, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
-from worlddp.modules.dynamics import CDiT
+from worlddp.modules.dynamics import ACTION_DIM, ActionEncoder, CDiT
 from worlddp.planning.cost import ObjectCentricCost
 
 HISTORY = "slot_history"  # (H, N, d)
@@ -27,21 +29,48 @@ TARGET_MASK = "target_mask"  # (N,): 1 for the slots the cost looks at
 CONTACT_REF = "contact_ref"  # (O,): (multi-)hot over the target objects
 COST = "cost"  # (1,): the cost of the current imagined state
 _PREV_COST = "_prev_cost"  # (1,): intermediate of a step, not kept
+_LATENT = "_latent_action"  # (A,): a raw chunk's latent action, intermediate of a step
 STATIC = (GOAL, TARGET_MASK, CONTACT_REF)
 
 
 class _DynamicsStep(nn.Module):
-    """history (..., H, N, d), latent action (..., A) -> history shifted by one predicted frame."""
+    """history (..., H, N, d), latent action (..., A) -> history shifted by one predicted frame. With
+    ``compile``, the CDiT step goes through ``torch.compile`` (compiled in the process that first calls
+    it, so the env still pickles to collector workers)."""
 
-    def __init__(self, dynamics: CDiT, gap: float):
+    def __init__(self, dynamics: CDiT, gap: float, compile: bool = False):
         super().__init__()
-        self.dynamics, self.gap = dynamics, gap
+        self.dynamics, self.gap, self.compile = dynamics, gap, compile
+        self._compiled = None
+
+    def __getstate__(self):
+        return {**self.__dict__, "_compiled": None}
+
+    def _rollout(self):
+        if not self.compile:
+            return self.dynamics.rollout
+        if self._compiled is None:
+            self._compiled = torch.compile(self.dynamics.rollout, dynamic=False)
+        return self._compiled
 
     def forward(self, history: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         flat = history.reshape(-1, *history.shape[-3:])  # (B, H, N, d) for any leading batch
         gaps = torch.full((flat.shape[0], 1), self.gap, device=history.device)
-        nxt = self.dynamics.rollout(flat, action.reshape(-1, 1, action.shape[-1]), gaps)  # (B, 1, N, d)
+        nxt = self._rollout()(flat, action.reshape(-1, 1, action.shape[-1]), gaps)  # (B, 1, N, d)
         return torch.cat([flat[:, 1:], nxt], dim=1).reshape(history.shape)
+
+
+class _EncodeChunk(nn.Module):
+    """Raw chunks (..., gap * 5), clipped to the action box, -> (..., A) latent actions."""
+
+    def __init__(self, encoder: ActionEncoder, gap: int):
+        super().__init__()
+        self.encoder, self.gap = encoder, gap
+
+    def forward(self, action: torch.Tensor) -> torch.Tensor:
+        chunks = action.clamp(-1, 1).reshape(-1, self.gap, ACTION_DIM)  # (B, gap, 5)
+        lengths = torch.full((chunks.shape[0],), self.gap, dtype=torch.long, device=action.device)
+        return self.encoder(chunks, lengths).reshape(*action.shape[:-1], -1)
 
 
 class _ContactUpdate(nn.Module):
@@ -82,6 +111,10 @@ class LatentEnv(ModelBasedEnvBase):
         history: frames of slot history in the state.
         gap: env steps one latent action covers (the time-gap input of the CDiT).
         latent_dim: size of the latent action.
+        action_encoder: when given, actions are raw chunks of ``gap`` steps (flattened), encoded in the step.
+        object_tokens: the states are robot, background and object slots (False: patch tokens or one
+            global embedding, whose cost targets every token).
+        compile: run the CDiT step through ``torch.compile``.
     """
 
     def __init__(
@@ -92,17 +125,21 @@ class LatentEnv(ModelBasedEnvBase):
         history: int = 1,
         gap: float = 25.0,
         latent_dim: int = 32,
+        action_encoder: ActionEncoder | None = None,
+        object_tokens: bool = True,
+        compile: bool = False,
         device="cpu",
     ):
         if not 1 <= history <= dynamics.cfg.max_context:
             raise ValueError(f"history={history} must be in 1..{dynamics.cfg.max_context} (the CDiT's context)")
-        if dynamics.cfg.num_slots != num_objects + 2:
+        if object_tokens and dynamics.cfg.num_slots != num_objects + 2:
             raise ValueError(f"the CDiT has {dynamics.cfg.num_slots} slots but the task has {num_objects} objects (+ robot, background)")
         cost = cost if cost is not None else ObjectCentricCost()
-        steps = [
-            _cost_module(cost, _PREV_COST),
-            TensorDictModule(_DynamicsStep(dynamics, float(gap)), in_keys=[HISTORY, "action"], out_keys=[HISTORY]),
-        ]
+        steps, latent = [_cost_module(cost, _PREV_COST)], "action"
+        if action_encoder is not None:
+            steps.append(TensorDictModule(_EncodeChunk(action_encoder, int(gap)), in_keys=["action"], out_keys=[_LATENT]))
+            latent = _LATENT
+        steps.append(TensorDictModule(_DynamicsStep(dynamics, float(gap), compile), in_keys=[HISTORY, latent], out_keys=[HISTORY]))
         if cost.uses_contact:
             steps.append(TensorDictModule(_ContactUpdate(cost), in_keys=[HISTORY, CONTACT_MAX], out_keys=[CONTACT_MAX]))
         steps += [_cost_module(cost, COST), TensorDictModule(_Difference(), in_keys=[_PREV_COST, COST], out_keys=["reward"])]
@@ -119,7 +156,7 @@ class LatentEnv(ModelBasedEnvBase):
                 CONTACT_REF: Unbounded((num_objects,)),
             }
         )
-        self.action_spec = Unbounded((latent_dim,))
+        self.action_spec = Unbounded((int(gap) * ACTION_DIM,) if action_encoder is not None else (latent_dim,))
         self.reward_spec = Unbounded((1,))
         flag = Binary(n=1, shape=(1,), dtype=torch.bool)
         self.full_done_spec = Composite(done=flag.clone(), terminated=flag.clone())

@@ -1,4 +1,5 @@
-"""Loading the trained world model (action encoder + CDiT) and contact head that planning runs on."""
+"""Loading a trained world model (action encoder + CDiT), its state encoder and, optionally, a contact
+head: WorldDP's slot model, a patch-state model (DINO-WM, w/o OCE) or a LeWM run."""
 
 from __future__ import annotations
 
@@ -6,10 +7,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch.nn as nn
+
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
-from worlddp.data.storage import load_card, read_json
+from worlddp.data.storage import RENDITION_CARD, RENDITIONS, load_card, read_json
 from worlddp.envs import get_task
 from worlddp.modules.dynamics import ContactHead
+from worlddp.modules.lewm import LeWMEncoder
+from worlddp.policy.encoder import is_patch_cache, load_state_encoder
+from worlddp.train.baseline_stages import build_lewm
 from worlddp.train.trainer import load_run, run_config
 from worlddp.train.world_model_stage import (
     WorldModel,
@@ -25,20 +31,41 @@ class TrainedWorldModel:
 
     task: str
     data: Path  # the play dataset it was trained on
-    slots: str  # the slot cache name (DIR/slots/NAME)
-    slot_card: dict
-    model: WorldModel
+    slots: str | None  # the state cache name (DIR/slots/NAME); None for LeWM (states from its own encoder)
+    slot_card: dict  # num_slots and slot_dim of its states (and, for caches, their source)
+    model: WorldModel  # .encoder: the action encoder, .dynamics: the CDiT
+    state_encoder: nn.Module  # camera images -> its states
+    image_size: int  # the rendition its states were made from
+    look: str
+    object_tokens: bool  # states are robot, background and object slots
     contact_head: ContactHead | None = None
     contact_input: Callable | None = None
 
 
+def _load_lewm(run: str | Path, cfg) -> TrainedWorldModel:
+    _, model = load_run(run, build_lewm, "lewm")
+    model.requires_grad_(False)
+    source = read_json(Path(cfg.data) / RENDITIONS / cfg.rendition / RENDITION_CARD)["source"]
+    card = {"num_slots": 1, "slot_dim": model.cfg.embed_dim}
+    task = load_card(cfg.data)["task"]
+    return TrainedWorldModel(task, Path(cfg.data), None, card, model, LeWMEncoder(model), source["image_size"], source["look"], False)
+
+
 def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = None) -> TrainedWorldModel:
-    """A ``stage=dynamics`` run and, optionally, a ``stage=contact`` run on the same slot cache."""
+    """A ``stage=dynamics`` run (on a slot or patch cache) or a ``stage=lewm`` run and, optionally, a
+    ``stage=contact`` run on the same state cache."""
     dyn_cfg = run_config(dynamics_run)
+    if dyn_cfg.get("stage") == "lewm":
+        if contact_run is not None:
+            raise ValueError("a LeWM world model has no contact head: pass contact_run=null")
+        return _load_lewm(dynamics_run, dyn_cfg)
     slot_card = read_json(Path(dyn_cfg.data) / SLOT_DIR / dyn_cfg.slots / SLOT_CARD)
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     task = load_card(dyn_cfg.data)["task"]
-    out = TrainedWorldModel(task, Path(dyn_cfg.data), dyn_cfg.slots, slot_card, model.requires_grad_(False))
+    encoder, image_size, look = load_state_encoder(dyn_cfg.data, slot_card)
+    out = TrainedWorldModel(
+        task, Path(dyn_cfg.data), dyn_cfg.slots, slot_card, model.requires_grad_(False), encoder, image_size, look, not is_patch_cache(slot_card),
+    )
     if contact_run is not None:
         contact_cfg = run_config(contact_run)
         if (contact_cfg.data, contact_cfg.slots) != (dyn_cfg.data, dyn_cfg.slots):

@@ -8,8 +8,11 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
+from worlddp.data.patch_states import PATCHES, load_patch_encoder
 from worlddp.data.slots import load_oce_run
+from worlddp.data.storage import RENDITION_CARD, RENDITIONS, read_json
 from worlddp.modules.oce import ObjectCentricEncoder
+from worlddp.train.trainer import run_config
 
 
 class SlotEncoder(nn.Module):
@@ -34,3 +37,20 @@ def load_slot_encoder(oce_run: str | Path) -> SlotEncoder:
     """The backbone and OCE of a ``stage=oce`` run, frozen, in eval mode."""
     _, oce, backbone, _ = load_oce_run(oce_run)
     return SlotEncoder(backbone.module, oce).eval()
+
+
+def is_patch_cache(slot_card: dict) -> bool:
+    """Whether a state cache holds pooled patch features (no object tokens) rather than OCE slots."""
+    return slot_card["source"].get("kind") == PATCHES
+
+
+def load_state_encoder(data: str | Path, slot_card: dict) -> tuple[nn.Module, int, str]:
+    """(images -> the states of a cache, its rendition's image size, its look) for a slot or patch cache
+    of the dataset ``data``: evaluation envs must render what the states were made from."""
+    if is_patch_cache(slot_card):
+        encoder, rendition = load_patch_encoder(slot_card["source"], slot_card["num_slots"]), slot_card["source"]["rendition"]
+    else:
+        oce_run = slot_card["source"]["run"]
+        encoder, rendition, data = load_slot_encoder(oce_run), run_config(oce_run).rendition, run_config(oce_run).data
+    source = read_json(Path(data) / RENDITIONS / rendition / RENDITION_CARD)["source"]
+    return encoder, source["image_size"], source["look"]

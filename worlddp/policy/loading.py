@@ -5,10 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import torch.nn as nn
+
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
-from worlddp.data.storage import RENDITION_CARD, RENDITIONS, load_card, read_json
+from worlddp.data.storage import load_card, read_json
 from worlddp.modules.diffusion import DiffusionPolicy
-from worlddp.policy.encoder import SlotEncoder, load_slot_encoder
+from worlddp.policy.encoder import load_state_encoder
 from worlddp.train.policy_stage import build_policy
 from worlddp.train.trainer import load_run, run_config
 
@@ -17,18 +19,16 @@ from worlddp.train.trainer import load_run, run_config
 class TrainedPolicy:
     task: str
     policy: DiffusionPolicy
-    encoder: SlotEncoder
+    encoder: nn.Module  # images -> the states it was trained on (a SlotEncoder, or a PatchEncoder)
     image_size: int  # the rendition the OCE was trained on: evaluation envs must render the same
     look: str
 
 
 def load_trained_policy(run: str | Path) -> TrainedPolicy:
-    """A ``stage=policy`` run, its slot cache's OCE run, and that run's rendition."""
+    """A ``stage=policy`` run, the encoder of its state cache (OCE slots or patches) and its rendition."""
     cfg = run_config(run)
     slot_card = read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
     _, policy = load_run(run, lambda c: build_policy(c, slot_card), "policy")
-    oce_run = slot_card["source"]["run"]
-    oce_cfg = run_config(oce_run)
-    rendition = read_json(Path(oce_cfg.data) / RENDITIONS / oce_cfg.rendition / RENDITION_CARD)["source"]
+    encoder, image_size, look = load_state_encoder(cfg.data, slot_card)
     task = load_card(cfg.data)["task"]
-    return TrainedPolicy(task, policy.requires_grad_(False), load_slot_encoder(oce_run), rendition["image_size"], rendition["look"])
+    return TrainedPolicy(task, policy.requires_grad_(False), encoder, image_size, look)
