@@ -5,7 +5,7 @@ defaults:
   - policy: dp40
   - _self_
 
-stage: oce            # oce | dynamics | contact | policy
+stage: oce            # oce | dynamics | contact | policy | lewm | subgoals (the last two: baselines)
 data: ???             # a play dataset directory
 rendition: 64px-fast  # stage=oce: which rendition's features to train on
 slots: null           # stage=dynamics|contact|policy: the slot cache (DIR/slots/NAME, written by recipes/encode.py)
@@ -24,6 +24,7 @@ train:
   log_every: 10
   eval_every: 250
   seed: 0
+  bf16: false         # bfloat16 autocast of the forward pass
 
 loss:
   tversky_weight: 1.0   # the paper's lambda_oce
@@ -35,6 +36,7 @@ dynamics:               # CDiT over slots (paper: depth 12, 4 heads, MLP ratio 2
   mlp_ratio: 2.0
   n_frames: 5           # frames per training window (4 context + the predicted one)
   window: 100           # ... at random increasing steps inside this many
+  stride: null          # or every `stride` steps (DINO-WM's fixed chunks of 25 steps)
 
 action_encoder:         # paper: 5 -> 256, depth 3, 4 heads -> 32
   hidden: 256
@@ -45,6 +47,33 @@ action_encoder:         # paper: 5 -> 256, depth 3, 4 heads -> 32
 contact:                # paper: Linear -> SiLU -> Linear, one logit per object
   input: slots          # slots (flattened) | reconstruction (mean of the OCE decoder's patch features)
   hidden: 256
+
+lewm:                   # stage=lewm (baseline): LeWM's Cube-Single model; trains on `rendition`'s pixels
+  image_size: 224
+  patch_size: 14
+  embed_dim: 192
+  encoder_depth: 12     # ViT-tiny
+  encoder_heads: 3
+  projector_hidden: 2048
+  predictor_depth: 6
+  predictor_heads: 16
+  mlp_ratio: 4.0
+  history: 3            # frames of context; windows are history + 1 frames
+  stride: 25            # env steps between frames = the action chunk (WorldDP appendix)
+  sigreg_weight: 0.09
+  sigreg_projections: 1024
+  sigreg_knots: 17
+
+subgoals:               # stage=subgoals (HECRL* baseline): diffusion over the N slots of a subgoal frame
+  spacing: 40           # the subgoal is this many steps ahead (one DP40 chunk)
+  goal_horizon: 200     # goals 1..this many steps ahead
+  hidden: 256
+  depth: 8
+  heads: 4
+  dropout: 0.1
+  train_steps: 100
+  inference_steps: 10
+  ema_decay: 0.9999
 
 logger:
   backend: csv          # csv | wandb | none

@@ -4,6 +4,7 @@
         dynamics_run=runs/dynamics contact_run=runs/contact
     python recipes/evaluate.py task=cube-single method=dp policy_run=runs/policy suite=play
     python recipes/evaluate.py -m method=worlddp,dp planner=pf,cem ...     # then recipes/report.py
+    python recipes/evaluate.py -m row=worlddp,wo_pf,wo_cp,dp40,dinowm runs=PIPELINE_DIR   # the paper's rows
 """
 
 from __future__ import annotations
@@ -25,11 +26,11 @@ from worlddp.eval.report import results_markdown
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
-    if cfg.method not in METHODS:
-        raise ValueError(f"method={cfg.method!r} is not one of {', '.join(METHODS)}")
+    if cfg.method.name not in METHODS:
+        raise ValueError(f"method={cfg.method.name!r} is not one of {', '.join(METHODS)}")
     torch.set_num_threads(cfg.threads)
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    method = METHODS[cfg.method](cfg)
+    method = METHODS[cfg.method.name](cfg)
     suite = episode_suite(cfg, cfg.task)
     budget = cfg.budget or get_task(cfg.task).budget
     metrics = evaluate_method(method, suite, budget, out_dir, workers=cfg.workers, seed=cfg.seed, videos=cfg.videos)

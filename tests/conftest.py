@@ -78,3 +78,10 @@ def tiny_runs(tmp_path_factory) -> TinyRuns:
         "policy.depth=1", f"hydra.run.dir={tmp / 'policy'}",
     ))
     return TinyRuns(root, name, tmp / "oce", tmp / "dyn", tmp / "contact", tmp / "policy")
+
+
+@pytest.fixture(scope="session")
+def micro_pipeline(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    """(directory, result) of ``recipes/pipeline.py experiment=micro``, run once per session."""
+    root = tmp_path_factory.mktemp("micro") / "run"
+    return root, run_script("recipes/pipeline.py", "experiment=micro", f"hydra.run.dir={root}", timeout=600)

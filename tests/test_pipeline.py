@@ -10,9 +10,8 @@ import pytest
 from .conftest import run_script
 
 
-def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(tmp_path):
-    root = tmp_path / "run"
-    first = run_script("recipes/pipeline.py", "experiment=micro", f"hydra.run.dir={root}", timeout=600)
+def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(micro_pipeline, tmp_path):
+    root, first = micro_pipeline
     assert first.returncode == 0, first.stderr[-3000:]
     assert "[12/12] eval-cube-single-dp: done" in first.stdout
     expected = [
@@ -25,7 +24,7 @@ def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(tmp_
     assert not missing, missing
     assert list((root / "data" / "slots").glob("oce-*")) and list((root / "data" / "features").iterdir())
     report = (root / "report.md").read_text()
-    assert "WorldDP (pf)" in report and "DP8" in report and "## Time per stage" in report
+    assert "| WorldDP |" in report and "DP8" in report and "## Time per stage" in report
     from PIL import Image
 
     for name, panels in (("worlddp-pf", 3), ("dp", 2)):  # camera | goal (| current subgoal as masks)
@@ -35,7 +34,7 @@ def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(tmp_
     assert metrics["planner"] == "cem" and metrics["plans"] == 1 and metrics["plan_seconds_median"] > 0
     table = run_script("recipes/report.py", f"runs=[{root}]", f"hydra.run.dir={tmp_path / 'report'}")
     assert table.returncode == 0, table.stderr[-3000:]
-    assert "WorldDP (cem)" in (tmp_path / "report" / "report.md").read_text() and (tmp_path / "report" / "report.png").exists()
+    assert "WorldDP w/o PF (CEM)" in (tmp_path / "report" / "report.md").read_text() and (tmp_path / "report" / "report.png").exists()
     again = run_script("recipes/pipeline.py", "experiment=micro", f"hydra.run.dir={root}", timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stdout.count("skipped") == 12 and "running" not in again.stdout

@@ -1,7 +1,9 @@
 """The whole WorldDP pipeline as a list of recipe runs in one directory, resumable stage by stage.
 
 collect -> render -> features -> oce -> encode -> dynamics -> contact -> policy -> evaluate_wm ->
-evaluate (WorldDP with each planner, and DP) -> report. Each stage runs its recipe as a user would, with
+evaluate (WorldDP with each planner, and DP) -> report; an experiment with a ``table`` section then
+trains the baselines and ablations (patch states, their world model, contact head and DP, DP100,
+HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows (``conf/row/``). Each stage runs its recipe as a user would, with
 ``hydra.run.dir`` under the pipeline's directory, and leaves ``stage.json`` with a hash of its settings
 (its own overrides and those of every stage before it) and its wall time. A stage whose ``stage.json``
 has the same hash is skipped; an interrupted one is run again with the same arguments (the recipes
@@ -26,8 +28,9 @@ from worlddp.train.trainer import CHECKPOINT
 
 REPO = Path(__file__).resolve().parents[1]
 STAGE_CARD = "stage.json"
-SLOTS_PLACEHOLDER = "{slots}"
-TRAINING = ("oce", "dynamics", "contact", "policy")
+SLOTS_PLACEHOLDER = "{slots}"  # the OCE's slot cache, known once the encode stage ran
+PATCHES_PLACEHOLDER = "{patches}"  # the patch-state cache, likewise
+TRAINING = ("oce", "dynamics", "contact", "policy", "dynamics-patches", "contact-patches", "policy-patches", "policy100", "subgoals", "lewm")
 
 
 @dataclass
@@ -36,8 +39,10 @@ class Stage:
     recipe: str
     overrides: list[str]
 
-    def command(self, python: str, run_dir: Path, slots: str | None) -> list[str]:
-        args = [o.replace(SLOTS_PLACEHOLDER, slots or SLOTS_PLACEHOLDER) for o in self.overrides]
+    def command(self, python: str, run_dir: Path, caches: dict[str, str | None]) -> list[str]:
+        args = list(self.overrides)
+        for placeholder, name in caches.items():
+            args = [o.replace(placeholder, name or placeholder) for o in args]
         return [python, str(REPO / "recipes" / self.recipe), *args, f"hydra.run.dir={run_dir}"]
 
 
@@ -75,13 +80,33 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
             stages.append(Stage(f"eval-{task}-worlddp-{planner}", "evaluate.py",
                                 [*common, "method=worlddp", f"planner={planner}", trained("dynamics"), trained("contact")]))
         stages.append(Stage(f"eval-{task}-dp", "evaluate.py", [*common, "method=dp"]))
+    if exp.get("table") is not None:
+        stages += _table_stages(exp, root)
     return stages
 
 
-def _slot_cache(root: Path) -> str | None:
-    """The slot cache the pipeline's OCE wrote (``data/slots/oce-<checksum>``), once it exists."""
+def _table_stages(exp: DictConfig, root: Path) -> list[Stage]:
+    """The baselines' and ablations' training stages, then one evaluation per row of ``table.rows``."""
+    data, rendition, t = root / "data", rendition_of(exp), exp.table
+    on_slots, on_patches = [f"data={data}", f"slots={SLOTS_PLACEHOLDER}"], [f"data={data}", f"slots={PATCHES_PLACEHOLDER}"]
+    stages = [
+        Stage("patches", "encode.py", [f"data={data}", "states=patches", f"rendition={rendition}", *exp.backbone, *t.patches]),
+        Stage("dynamics-patches", "train.py", ["stage=dynamics", *on_patches, *t.dynamics_patches]),
+        Stage("contact-patches", "train.py", ["stage=contact", *on_patches, *t.contact_patches]),
+        Stage("policy-patches", "train.py", ["stage=policy", *on_patches, *t.policy_patches]),
+        Stage("policy100", "train.py", ["stage=policy", *on_slots, *t.policy100]),
+        Stage("subgoals", "train.py", ["stage=subgoals", *on_slots, *t.subgoals]),
+        Stage("lewm", "train.py", ["stage=lewm", f"data={data}", f"rendition={rendition}", *t.lewm]),
+    ]
+    for row in t.rows:
+        stages.append(Stage(f"eval-{exp.task}-{row}", "evaluate.py", [f"task={exp.task}", f"row={row}", f"runs={root}", *exp.evaluate]))
+    return stages
+
+
+def _cache(root: Path, prefix: str) -> str | None:
+    """The state cache ``data/slots/<prefix>*`` a stage of the pipeline wrote, once it exists."""
     directory = root / "data" / SLOT_DIR
-    names = sorted(p.name for p in directory.glob("oce-*") if (p / SLOT_CARD).exists()) if directory.exists() else []
+    names = sorted(p.name for p in directory.glob(f"{prefix}*") if (p / SLOT_CARD).exists()) if directory.exists() else []
     return names[-1] if names else None
 
 
@@ -98,7 +123,7 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
     digest, records, began = "", [], time.perf_counter()
     for k, stage in enumerate(stages, 1):
         run_dir = root / stage.name
-        command = stage.command(python, run_dir, _slot_cache(root))
+        command = stage.command(python, run_dir, {SLOTS_PLACEHOLDER: _cache(root, "oce-"), PATCHES_PLACEHOLDER: _cache(root, "patches")})
         digest = _digest(digest, stage, command)
         card_path = run_dir / STAGE_CARD
         card = json.loads(card_path.read_text()) if card_path.exists() else None

@@ -9,11 +9,17 @@ from worlddp.eval.figures import bar_chart, line_chart
 from worlddp.eval.report import comparison_table, gather
 from worlddp.pipeline import STAGE_CARD
 
-CURVES = {  # stage: (title, the validation scalars plotted)
-    "oce": ("OCE: validation mask IoU", ["miou", "iou_robot", "iou_background"]),
-    "dynamics": ("world model: open-loop error / copying", ["error_ratio_1", "error_ratio_3"]),
-    "contact": ("contact head: validation AUROC", None),  # every auroc_* scalar
-    "policy": ("DP: sampled-chunk MSE / baseline chunk", ["ratio_to_zero", "ratio_to_mean"]),
+WM_RATIOS, DP_RATIOS = ["error_ratio_1", "error_ratio_3"], ["ratio_to_zero", "ratio_to_mean"]
+CURVES = {  # stage directory: (its training stage, title, the validation scalars plotted)
+    "oce": ("oce", "OCE: validation mask IoU", ["miou", "iou_robot", "iou_background"]),
+    "dynamics": ("dynamics", "world model: open-loop error / copying", WM_RATIOS),
+    "contact": ("contact", "contact head: validation AUROC", None),  # every auroc_* scalar
+    "policy": ("policy", "DP: sampled-chunk MSE / baseline chunk", DP_RATIOS),
+    "dynamics-patches": ("dynamics", "patch-state world model (DINO-WM, w/o OCE): open-loop error / copying", WM_RATIOS),
+    "policy-patches": ("policy", "DP on patch states (w/o OCE): sampled-chunk MSE / baseline chunk", DP_RATIOS),
+    "policy100": ("policy", "DP100: sampled-chunk MSE / baseline chunk", DP_RATIOS),
+    "subgoals": ("subgoals", "HECRL* subgoal generator: sampled-subgoal MSE / copying", ["ratio_to_copy"]),
+    "lewm": ("lewm", "LeWM: open-loop embedding error / copying", WM_RATIOS),
 }
 
 
@@ -50,8 +56,8 @@ def write_pipeline_report(root: Path, experiment: str) -> Path:
         lines += ["## Time per stage", "", "| stage | seconds |", "|---|---|", *[f"| {k} | {c['seconds']:.0f} |" for k, c in cards.items()],
                   f"| all | {total:.0f} ({total / 60:.1f} min) |", ""]
     lines += ["## Learning curves (validation)", ""]
-    for stage, (title, names) in CURVES.items():
-        series = _curves(root / stage, stage, names)
+    for stage, (logged_as, title, names) in CURVES.items():
+        series = _curves(root / stage, logged_as, names)
         if series:
             line_chart(title, series).save(root / f"curve_{stage}.png")
             lines.append(f"![{stage}](curve_{stage}.png)")

@@ -1,12 +1,23 @@
-"""The methods the harness evaluates, built from trained runs: ``dp`` (the diffusion policy alone,
-towards the final goal image) and ``worlddp`` (planner subgoals tracked by the diffusion policy)."""
+"""The methods the harness evaluates, built from trained runs and the ``method`` config group:
+
+* ``worlddp``: planner subgoals tracked by the diffusion policy (``method.target=image``: the cost over
+  every slot, the image-embedding-cost ablation; patch-state runs: WorldDP "w/o OCE").
+* ``dp``: the diffusion policy alone, towards the final goal image (DP40 / DP100).
+* ``hecrl``: HECRL*, subgoals from a diffusion model over slots, tracked by the diffusion policy.
+* ``mpc``: WorldDP "w/o DP", the planner optimising raw action chunks, played open loop.
+* ``dinowm`` / ``lewm``: flat CEM over raw action chunks on a patch-state / LeWM world model.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data.play_suite import play_suite
+from worlddp.data.slots import SLOT_CARD, SLOT_DIR
+from worlddp.data.storage import read_json
 from worlddp.envs import get_task
 from worlddp.envs.suites import (
     DEFAULT_SUITE_SEED,
@@ -16,15 +27,19 @@ from worlddp.envs.suites import (
 )
 from worlddp.eval.harness import Method
 from worlddp.planning import PlannerConfig, make_latent_env, make_planner, make_seeds
-from worlddp.planning.models import load_world_model
+from worlddp.planning.models import TrainedWorldModel, load_world_model
 from worlddp.policy import ChunkExecutor, TrainedPolicy, load_trained_policy
 from worlddp.policy.hierarchical import (
     DEFAULT_STAGES,
     SUBGOAL,
+    GeneratedSubgoals,
     HierarchicalPolicy,
+    PlannedSubgoals,
     SubgoalScheduler,
 )
-from worlddp.train.trainer import run_config
+from worlddp.policy.mpc import RecedingChunkMPC
+from worlddp.train.baseline_stages import build_subgoal_model
+from worlddp.train.trainer import load_run, run_config
 
 
 def _check_task(task: str, trained_on: str, what: str) -> None:
@@ -39,16 +54,18 @@ def episode_suite(cfg: DictConfig, task: str) -> EpisodeSuite:
     if cfg.suite == "test":
         suite = generate_suite(task, cfg.episodes, seed=DEFAULT_SUITE_SEED)  # the first episodes of the seeded suite
     elif cfg.suite == "play":
-        data = run_config(cfg.policy_run).data
+        data = run_config(cfg.policy_run or cfg.dynamics_run).data
         suite = play_suite(data, offset=cfg.play_offset, num_episodes=cfg.episodes, seed=cfg.seed)
     else:
         suite = load_suite(cfg.suite, task=task)
     return EpisodeSuite(task=suite.task, seed=suite.seed, episodes=suite.episodes[: cfg.episodes], source=suite.source)
 
 
-def _decoder(trained: TrainedPolicy):
-    """Slots (K, N, d) -> entity ids (K, g, g) through the OCE decoder."""
-    decoder = trained.encoder.oce.decoder
+def _decoder(encoder):
+    """Slots (K, N, d) -> entity ids (K, g, g) through the OCE decoder (None for other states)."""
+    if not hasattr(encoder, "oce"):
+        return None
+    decoder = encoder.oce.decoder
 
     def decode(slots: torch.Tensor):
         with torch.no_grad():
@@ -59,34 +76,124 @@ def _decoder(trained: TrainedPolicy):
     return decode
 
 
-def dp_method(cfg: DictConfig) -> Method:
+def _policy(cfg: DictConfig) -> TrainedPolicy:
+    if cfg.policy_run is None:
+        raise ValueError(f"method={cfg.method.name} needs policy_run=RUN (a recipes/train.py stage=policy run)")
     trained = load_trained_policy(cfg.policy_run)
     _check_task(cfg.task, trained.task, "policy")
+    return trained
+
+
+def _world_model(cfg: DictConfig, contact: bool = True) -> TrainedWorldModel:
+    if cfg.dynamics_run is None:
+        raise ValueError(f"method={cfg.method.name} needs dynamics_run=RUN (a stage=dynamics or stage=lewm run)")
+    wm = load_world_model(cfg.dynamics_run, cfg.contact_run if contact else None)
+    _check_task(cfg.task, wm.task, "world model")
+    return wm
+
+
+def _same_states(wm: TrainedWorldModel, trained: TrainedPolicy) -> None:
+    if (wm.slot_card["num_slots"], wm.slot_card["slot_dim"]) != trained.encoder.slot_shape:
+        raise ValueError(
+            f"the world model's states {wm.slot_card['num_slots']} x {wm.slot_card['slot_dim']} and the policy's encoder's "
+            f"{trained.encoder.slot_shape} differ: train both on one state cache"
+        )
+
+
+def _stages(cfg: DictConfig, wm: TrainedWorldModel) -> list:
+    if cfg.method.get("target") is not None:
+        return [cfg.method.target]
+    if not wm.object_tokens:
+        return ["image"]  # patch states have no object slots to single out
+    return list(cfg.stages) if cfg.stages is not None else DEFAULT_STAGES[cfg.task]
+
+
+def _label(cfg: DictConfig) -> dict:
+    """The row's name in tables, when the config gives one (else ``report.method_label`` derives it)."""
+    return {"label": cfg.label} if cfg.label else {}
+
+
+def dp_method(cfg: DictConfig) -> Method:
+    trained = _policy(cfg)
     executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, inference_steps=cfg.inference_steps)
-    info = {"policy_horizon": trained.policy.cfg.horizon, "inference_steps": cfg.inference_steps}
+    horizon = trained.policy.cfg.horizon
+    info = _label(cfg) | {"policy_horizon": horizon, "inference_steps": cfg.inference_steps}
     return Method("dp", cfg.task, executor, executor.primer(), trained.image_size, trained.look, info=info)
 
 
-def worlddp_method(cfg: DictConfig) -> Method:
-    trained = load_trained_policy(cfg.policy_run)
-    _check_task(cfg.task, trained.task, "policy")
-    wm = load_world_model(cfg.dynamics_run, cfg.contact_run)
-    _check_task(cfg.task, wm.task, "world model")
-    if (wm.slot_card["num_slots"], wm.slot_card["slot_dim"]) != trained.encoder.slot_shape:
-        raise ValueError(f"the world model's slots {wm.slot_card['num_slots']} x {wm.slot_card['slot_dim']} and the policy's encoder's {trained.encoder.slot_shape} differ: train both on one slot cache")
-    planner_cfg = PlannerConfig.from_config(cfg.planner)
-    env = make_latent_env(planner_cfg, wm.model.dynamics, len(get_task(cfg.task).objects), wm.contact_head, wm.contact_input)
-    stages = list(cfg.stages) if cfg.stages is not None else DEFAULT_STAGES[cfg.task]
-    steps = cfg.steps_per_subgoal or trained.policy.cfg.horizon
-    scheduler = SubgoalScheduler(make_planner(planner_cfg, env), trained.encoder, stages, steps, make_seeds(planner_cfg, wm.model.encoder))
-    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps)
-    policy = HierarchicalPolicy(scheduler, executor)
-    info = {
+def _planner_info(planner_cfg: PlannerConfig) -> dict:
+    return {
         "planner": planner_cfg.name, "planning_horizon": planner_cfg.planning_horizon, "num_candidates": planner_cfg.num_candidates,
         "top_k": planner_cfg.top_k, "optim_steps": planner_cfg.optim_steps, "sigma": planner_cfg.sigma, "lambda_plan": planner_cfg.lambda_plan,
-        "steps_per_subgoal": steps, "stages": stages, "policy_horizon": trained.policy.cfg.horizon,
     }
-    return Method("worlddp", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained), info)
 
 
-METHODS = {"dp": dp_method, "worlddp": worlddp_method}
+def _latent_env(planner_cfg: PlannerConfig, wm: TrainedWorldModel, task: str, raw: bool = False):
+    return make_latent_env(
+        planner_cfg, wm.model.dynamics, len(get_task(task).objects), wm.contact_head, wm.contact_input,
+        raw_actions=wm.model.encoder if raw else None, object_tokens=wm.object_tokens,
+    )
+
+
+def worlddp_method(cfg: DictConfig) -> Method:
+    trained, wm = _policy(cfg), _world_model(cfg)
+    _same_states(wm, trained)
+    planner_cfg = PlannerConfig.from_config(cfg.planner)
+    env = _latent_env(planner_cfg, wm, cfg.task)
+    stages = _stages(cfg, wm)
+    steps = cfg.steps_per_subgoal or trained.policy.cfg.horizon
+    source = PlannedSubgoals(make_planner(planner_cfg, env), stages, make_seeds(planner_cfg, wm.model.encoder), len(get_task(cfg.task).objects))
+    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps)
+    policy = HierarchicalPolicy(SubgoalScheduler(source, trained.encoder, steps), executor)
+    info = _label(cfg) | _planner_info(planner_cfg) | {
+        "steps_per_subgoal": steps, "stages": stages,
+        "policy_horizon": trained.policy.cfg.horizon, "contact": wm.contact_head is not None, "object_states": wm.object_tokens,
+    }
+    return Method("worlddp", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info)
+
+
+def hecrl_method(cfg: DictConfig) -> Method:
+    trained = _policy(cfg)
+    if cfg.subgoal_run is None:
+        raise ValueError("method=hecrl needs subgoal_run=RUN (a recipes/train.py stage=subgoals run on the policy's slot cache)")
+    run_cfg = run_config(cfg.subgoal_run)
+    slot_card = read_json(Path(run_cfg.data) / SLOT_DIR / run_cfg.slots / SLOT_CARD)
+    if (slot_card["num_slots"], slot_card["slot_dim"]) != trained.encoder.slot_shape:
+        raise ValueError(f"the subgoal generator's slots {slot_card['num_slots']} x {slot_card['slot_dim']} and the policy's {trained.encoder.slot_shape} differ")
+    _, generator = load_run(cfg.subgoal_run, lambda c: build_subgoal_model(c, slot_card), "subgoals")
+    steps = cfg.steps_per_subgoal or trained.policy.cfg.horizon
+    scheduler = SubgoalScheduler(GeneratedSubgoals(generator.requires_grad_(False), cfg.inference_steps), trained.encoder, steps)
+    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps)
+    policy = HierarchicalPolicy(scheduler, executor)
+    info = _label(cfg) | {"steps_per_subgoal": steps, "policy_horizon": trained.policy.cfg.horizon,
+            "subgoal_spacing": run_cfg.subgoals.spacing}
+    return Method("hecrl", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info)
+
+
+def _mpc_planner_config(cfg: DictConfig) -> PlannerConfig:
+    """``method=mpc``: the ``planner`` group with the method's chunk as its gap; the baselines: their own
+    CEM (``method.planner``) over ``method.horizon`` chunks of ``method.chunk`` steps, no contact term."""
+    m = cfg.method
+    if m.get("planner") is None:
+        base = OmegaConf.to_container(cfg.planner, resolve=True)
+        return PlannerConfig.from_config(base | ({"gap": m.chunk} if m.chunk else {}))
+    return PlannerConfig.from_config(OmegaConf.to_container(m.planner, resolve=True) | {"planning_horizon": m.horizon, "gap": m.chunk, "seeds": False})
+
+
+def mpc_method(cfg: DictConfig) -> Method:
+    m = cfg.method
+    baseline = m.get("planner") is not None
+    wm = _world_model(cfg, contact=not baseline)
+    planner_cfg = _mpc_planner_config(cfg)
+    env = _latent_env(planner_cfg, wm, cfg.task, raw=True)
+    budget = m.budget[cfg.task] if baseline else m.budget
+    target = _stages(cfg, wm)[0]
+    seeds = make_seeds(planner_cfg, wm.model.encoder)
+    policy = RecedingChunkMPC(make_planner(planner_cfg, env), wm.state_encoder, target, m.execute, budget, seeds, len(get_task(cfg.task).objects))
+    info = _label(cfg) | _planner_info(planner_cfg) | {
+        "chunk": planner_cfg.gap, "execute": m.execute, "budget_chunks": budget, "target": target,
+    }
+    return Method(m.name, cfg.task, policy, policy.primer(), wm.image_size, wm.look, info=info)
+
+
+METHODS = {"worlddp": worlddp_method, "dp": dp_method, "hecrl": hecrl_method, "mpc": mpc_method, "dinowm": mpc_method, "lewm": mpc_method}

@@ -26,10 +26,23 @@ def results_markdown(metrics: dict) -> str:
     return "\n".join(lines)
 
 
+BASELINE_NAMES = {"hecrl": "HECRL*", "mpc": "WorldDP w/o DP", "dinowm": "DINO-WM", "lewm": "LeWM"}
+ROW_ORDER = (  # the paper's layout: baselines, WorldDP, then its ablations
+    "DINO-WM", "LeWM", "HECRL*", "DP40", "DP100", "WorldDP", "WorldDP w/o PF (CEM)", "WorldDP w/o CP", "WorldDP w/o DP",
+    "WorldDP w/o OCE", "WorldDP, image-embedding cost", "WorldDP (DP100)",
+)
+
+
 def method_label(metrics: dict) -> str:
+    """The run's ``label`` (a ``row=`` config gives one), else one derived from its method."""
+    if metrics.get("label"):
+        return metrics["label"]
     if metrics["method"] == "dp":
         return f"DP{metrics.get('policy_horizon', '')}"
-    return f"WorldDP ({metrics.get('planner', '?')})"
+    if metrics["method"] == "worlddp":
+        planner = metrics.get("planner", "?")
+        return "WorldDP" if planner == "pf" else f"WorldDP w/o PF ({planner.upper()})"
+    return BASELINE_NAMES.get(metrics["method"], metrics["method"])
 
 
 def gather(run_dirs: list[Path]) -> list[dict]:
@@ -47,7 +60,8 @@ def comparison_table(runs: list[dict], key: str = "success") -> tuple[str, dict]
     """Markdown table, success in % (rows: methods, columns: tasks), and {label: {task: value}}."""
     tasks = sorted({r["task"] for r in runs})
     table: dict[str, dict[str, float]] = {}
-    for r in runs:
+    rank = lambda r: ROW_ORDER.index(method_label(r)) if method_label(r) in ROW_ORDER else len(ROW_ORDER)  # noqa: E731
+    for r in sorted(runs, key=rank):
         table.setdefault(method_label(r), {})[r["task"]] = 100 * r[key]
     lines = ["| method | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
     for label, row in table.items():

@@ -89,7 +89,8 @@ def fixed_batches(buffer, seed: int) -> list:
 def finish_run(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, extra: dict) -> dict:
     metrics = trainer.fit(resume=cfg.resume)
     result = {"stage": stage, "steps": trainer.step, **extra, **metrics}
-    (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
+    if trainer.dist.is_main:
+        (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     return result
 
 
@@ -144,10 +145,11 @@ def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
     model = build_world_model(cfg, slot_card)
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
-    buffer = data.dynamics_windows(cfg.batch_size, split="train", n_frames=dyn.n_frames, window=dyn.window)
+    windows = dict(n_frames=dyn.n_frames, window=dyn.window, stride=dyn.get("stride"))
+    buffer = data.dynamics_windows(cfg.batch_size, split="train", **windows)
     buffer.set_rng(generator)
     split = "val" if len(data.slots("val")) else "train"
-    val = fixed_batches(data.dynamics_windows(cfg.batch_size, split=split, n_frames=dyn.n_frames, window=dyn.window), seed=1)
+    val = fixed_batches(data.dynamics_windows(cfg.batch_size, split=split, **windows), seed=1)
 
     def loss_fn(model, window):
         predicted, target = model.window_predictions(window)
