@@ -72,7 +72,9 @@ def train_oce(cfg: DictConfig, out_dir: Path) -> dict:
     logger = make_logger(cfg.logger.backend, out_dir, "oce", cfg.logger.mode)
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
     metrics = trainer.fit(resume=cfg.resume)
-
+    result = {"stage": "oce", "task": data.task, "steps": trainer.step, "val_frames": len(rows), **metrics}
+    if not trainer.dist.is_main:
+        return result
     shown = torch.linspace(0, len(rows) - 1, min(6, len(rows))).long()  # spread over the validation frames
     with torch.no_grad():
         logits = model(val[FEATURES][shown])[1]
@@ -84,6 +86,5 @@ def train_oce(cfg: DictConfig, out_dir: Path) -> dict:
         scale=max(1, 192 // size),
     )
     picture.save(out_dir / "oce_masks.png")
-    result = {"stage": "oce", "task": data.task, "steps": trainer.step, "val_frames": len(rows), **metrics}
     (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     return result

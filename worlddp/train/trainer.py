@@ -3,7 +3,9 @@
 AdamW with a one-cycle cosine schedule, gradient clipping, a checkpoint every ``ckpt_every`` steps
 (model, optimiser, schedule, step and every random generator the loop draws from), and ``resume=True``
 continuing bit-for-bit from the last checkpoint. Scalars go to a TorchRL logger (CSV, or wandb offline
-unless asked otherwise) and to a progress bar.
+unless asked otherwise) and to a progress bar. Under ``torchrun`` the same loop is data-parallel
+(``worlddp.train.distributed``): DDP over each rank's slice of the global batch, rank 0 alone logging,
+evaluating and checkpointing.
 """
 
 from __future__ import annotations
@@ -17,7 +19,15 @@ import torch
 import torch.nn as nn
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
+from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
+
+from worlddp.train.distributed import (
+    DistributedContext,
+    init_distributed,
+    is_main_process,
+    shard,
+)
 
 CHECKPOINT = "last.pt"
 
@@ -59,11 +69,13 @@ class TrainConfig:
     log_every: int = 10
     eval_every: int = 0  # 0: only at the end
     seed: int = 0
+    bf16: bool = False  # bfloat16 autocast of the forward pass (parameters, optimiser and loss reduction stay float32)
 
 
 def make_logger(backend: str, out_dir: Path, experiment: str, mode: str = "offline"):
-    """A TorchRL logger writing into ``out_dir``: ``csv``, ``wandb`` (``mode`` offline by default) or none."""
-    if backend in ("", "none", None):
+    """A TorchRL logger writing into ``out_dir``: ``csv``, ``wandb`` (``mode`` offline by default) or none
+    (always none on the ranks > 0 of a distributed run: rank 0 logs)."""
+    if backend in ("", "none", None) or not is_main_process():
         return None
     from torchrl.record.loggers import get_logger
 
@@ -72,6 +84,17 @@ def make_logger(backend: str, out_dir: Path, experiment: str, mode: str = "offli
         os.environ.setdefault("WANDB_MODE", mode)
         kwargs["wandb_kwargs"] = {"mode": mode, "project": "worlddp", "dir": str(out_dir)}
     return get_logger(backend, logger_name=str(out_dir), experiment_name=experiment, **kwargs)
+
+
+class _LossForward(nn.Module):
+    """``forward(batch) = loss_fn(model, batch)``: the unit DistributedDataParallel wraps."""
+
+    def __init__(self, model: nn.Module, loss_fn: Callable):
+        super().__init__()
+        self.model, self.loss_fn = model, loss_fn
+
+    def forward(self, batch):
+        return self.loss_fn(self.model, batch)
 
 
 class Trainer:
@@ -86,6 +109,7 @@ class Trainer:
         evaluate: optional ``evaluate(step) -> dict`` of scalars, every ``eval_every`` steps and at the end.
         after_step: optional ``after_step(model)`` after each optimiser step (e.g. an EMA update; its state
             must live in the model's state dict to survive a resume).
+        distributed: the process group (default: ``init_distributed()``, from torchrun's environment).
     """
 
     def __init__(
@@ -99,8 +123,10 @@ class Trainer:
         logger=None,
         evaluate: Callable[[int], dict] | None = None,
         after_step: Callable[[nn.Module], None] | None = None,
+        distributed: DistributedContext | None = None,
     ):
         self.model, self.loss_fn, self.sample, self.generator = model, loss_fn, sample, generator
+        self.dist = distributed or init_distributed()
         self.after_step = after_step
         self.cfg, self.out_dir, self.logger, self.evaluate = cfg, Path(out_dir), logger, evaluate
         params = [p for p in model.parameters() if p.requires_grad]
@@ -146,7 +172,7 @@ class Trainer:
 
     # ------------------------------------------------------------------------------------------ loop
     def _log(self, scalars: dict) -> None:
-        if self.logger is not None:
+        if self.logger is not None and self.dist.is_main:
             for name, value in scalars.items():
                 self.logger.log_scalar(name, float(value), step=self.step)
 
@@ -161,12 +187,18 @@ class Trainer:
             )
         else:
             torch.manual_seed(self.cfg.seed)
+        if self.dist.rank > 0:  # its own noise (dropout, diffusion) stream; rank 0 keeps the checkpointed one
+            torch.manual_seed(self.cfg.seed + 7919 * self.dist.rank + self.step)
         self.model.train()
+        forward = _LossForward(self.model, self.loss_fn)
+        if self.dist.enabled:
+            forward = DistributedDataParallel(forward)
         metrics: dict = {}
-        bar = tqdm(total=self.cfg.steps, initial=self.step, desc="train", disable=not progress)
+        bar = tqdm(total=self.cfg.steps, initial=self.step, desc="train", disable=not progress or not self.dist.is_main)
         while self.step < self.cfg.steps:
-            batch = self.sample()
-            terms = self.loss_fn(self.model, batch)
+            batch = shard(self.sample(), self.dist)  # every rank draws the global batch, trains on its slice
+            with torch.autocast(device_type="cpu", dtype=torch.bfloat16, enabled=self.cfg.bf16):
+                terms = forward(batch)
             self.optimizer.zero_grad(set_to_none=True)
             terms["loss"].backward()
             if self.cfg.grad_clip:
@@ -181,12 +213,14 @@ class Trainer:
                 scalars = {k: float(v.detach()) for k, v in terms.items()} | {"lr": self.scheduler.get_last_lr()[0]}
                 self._log({f"train/{k}": v for k, v in scalars.items()})
                 bar.set_postfix(loss=f"{scalars['loss']:.4f}")
+            if not self.dist.is_main:
+                continue
             if self.evaluate and self.cfg.eval_every and self.step % self.cfg.eval_every == 0 and self.step < self.cfg.steps:
                 self._log({f"val/{k}": v for k, v in self._evaluate().items()})
             if self.step % self.cfg.ckpt_every == 0 or self.step == self.cfg.steps:
                 self.save()
         bar.close()
-        if self.evaluate:
+        if self.evaluate and self.dist.is_main:
             metrics = self._evaluate()
             self._log({f"val/{k}": v for k, v in metrics.items()})
         return metrics
