@@ -25,5 +25,6 @@ steps_per_subgoal: null  # worlddp, hecrl: env steps per subgoal (null: the DP's
 stages: null          # worlddp: per-stage cost targets (null: the task's, e.g. one cube at a time)
 replan_every: null    # DP actions played per chunk before resampling (null: the whole chunk)
 inference_steps: 10   # DDIM steps
+compile: false        # torch.compile the DP denoiser (the planner's CDiT step: planner.compile=true)
 seed: 0
 threads: 1

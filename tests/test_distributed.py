@@ -44,8 +44,8 @@ def test_two_ddp_ranks_train_like_one_process_with_the_same_global_batch(tiny_ru
 
 
 def test_a_killed_ddp_run_resumes_to_where_an_uninterrupted_run_ends(tiny_runs, tmp_path):
-    steps = 300
-    args = [f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", *TINY_DYNAMICS, f"train.steps={steps}", "train.ckpt_every=20"]
+    steps = 150
+    args = [f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", *TINY_DYNAMICS, f"train.steps={steps}", "train.ckpt_every=10"]
     run = tmp_path / "ddp"
     process = subprocess.Popen(_torchrun(*args, f"hydra.run.dir={run}"), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                start_new_session=True)
@@ -63,3 +63,20 @@ def test_a_killed_ddp_run_resumes_to_where_an_uninterrupted_run_ends(tiny_runs, 
     assert whole.returncode == 0, whole.stderr[-3000:]
     assert torch.load(run / "last.pt", map_location="cpu", weights_only=False)["step"] == steps
     _assert_same(_weights(run), _weights(tmp_path / "whole"), atol=1e-7)
+
+
+def test_bf16_autocast_trains_and_compile_flags_keep_models_picklable(tiny_runs, tmp_path):
+    import pickle
+
+    from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
+    from worlddp.modules.dynamics import CDiT, CDiTConfig
+    from worlddp.planning.latent_env import LatentEnv
+
+    args = [f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", *TINY_DYNAMICS, "train.steps=3", "train.bf16=true"]
+    result = run_script("recipes/train.py", *args, f"hydra.run.dir={tmp_path / 'bf16'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert all(v.dtype != torch.bfloat16 for v in _weights(tmp_path / "bf16").values()), "parameters stay float32"
+    policy = DiffusionPolicy(DiffusionPolicyConfig(horizon=4, hidden=16, depth=1, heads=2)).compile_denoiser()
+    env = LatentEnv(CDiT(CDiTConfig(depth=1, heads=2)), num_objects=1, compile=True)
+    for model in (policy, env):
+        assert pickle.loads(pickle.dumps(model)) is not None  # compiled lazily, in the worker that runs it

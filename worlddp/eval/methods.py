@@ -115,7 +115,7 @@ def _label(cfg: DictConfig) -> dict:
 
 def dp_method(cfg: DictConfig) -> Method:
     trained = _policy(cfg)
-    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, inference_steps=cfg.inference_steps)
+    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, inference_steps=cfg.inference_steps, compile=cfg.compile)
     horizon = trained.policy.cfg.horizon
     info = _label(cfg) | {"policy_horizon": horizon, "inference_steps": cfg.inference_steps}
     return Method("dp", cfg.task, executor, executor.primer(), trained.image_size, trained.look, info=info)
@@ -143,7 +143,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
     stages = _stages(cfg, wm)
     steps = cfg.steps_per_subgoal or trained.policy.cfg.horizon
     source = PlannedSubgoals(make_planner(planner_cfg, env), stages, make_seeds(planner_cfg, wm.model.encoder), len(get_task(cfg.task).objects))
-    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps)
+    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps, compile=cfg.compile)
     policy = HierarchicalPolicy(SubgoalScheduler(source, trained.encoder, steps), executor)
     info = _label(cfg) | _planner_info(planner_cfg) | {
         "steps_per_subgoal": steps, "stages": stages,
@@ -163,7 +163,7 @@ def hecrl_method(cfg: DictConfig) -> Method:
     _, generator = load_run(cfg.subgoal_run, lambda c: build_subgoal_model(c, slot_card), "subgoals")
     steps = cfg.steps_per_subgoal or trained.policy.cfg.horizon
     scheduler = SubgoalScheduler(GeneratedSubgoals(generator.requires_grad_(False), cfg.inference_steps), trained.encoder, steps)
-    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps)
+    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps, compile=cfg.compile)
     policy = HierarchicalPolicy(scheduler, executor)
     info = _label(cfg) | {"steps_per_subgoal": steps, "policy_horizon": trained.policy.cfg.horizon,
             "subgoal_spacing": run_cfg.subgoals.spacing}

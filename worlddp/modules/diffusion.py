@@ -183,9 +183,27 @@ class DiffusionPolicy(nn.Module):
         for ema, live in zip(self.ema.parameters(), self.net.parameters()):
             ema.lerp_(live, 1 - decay)
 
+    def compile_denoiser(self, enabled: bool = True) -> DiffusionPolicy:
+        """Sample through ``torch.compile`` of the denoiser (compiled at the first sampling, in the process
+        that samples, so the policy still pickles to collector workers)."""
+        self._compile, self._compiled = enabled, {}
+        return self
+
+    def __getstate__(self):
+        return {**self.__dict__, "_compiled": {}}
+
+    def _denoiser(self) -> nn.Module:
+        net = self.net if self.training else self.ema
+        if not getattr(self, "_compile", False):
+            return net
+        key = "net" if self.training else "ema"
+        if key not in self._compiled:
+            self._compiled[key] = torch.compile(net, dynamic=False)
+        return self._compiled[key]
+
     @torch.no_grad()
     def sample(self, context: torch.Tensor, steps: int | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
-        net = self.net if self.training else self.ema
+        net = self._denoiser()
         cond = self.normalizer.context(context)
         x = torch.randn(context.shape[0], self.cfg.horizon, self.cfg.sample_dim, generator=generator, device=context.device)
         times = self.schedule.timesteps(steps or self.cfg.inference_steps)

@@ -19,6 +19,24 @@ from worlddp.envs import keys
 from worlddp.modules.diffusion import DiffusionPolicy, policy_context
 from worlddp.policy.encoder import SlotEncoder
 
+
+def flat_reader(tensordict: TensorDictBase):
+    """``read(key)``: the entry with the tensordict's batch dims flattened, (*lead, ...) -> (B, ...)."""
+    lead = len(tensordict.batch_size)
+
+    def read(key) -> torch.Tensor:
+        value = tensordict.get(key)
+        return value.reshape(-1, *value.shape[lead:])
+
+    return read
+
+
+def write_flat(tensordict: TensorDictBase, values: dict) -> None:
+    """Set (B, ...) values back with the tensordict's batch dims, (B, ...) -> (*lead, ...)."""
+    for key, value in values.items():
+        tensordict.set(key, value.reshape(*tensordict.batch_size, *value.shape[1:]))
+
+
 CHUNK = ("dp", "chunk")  # (H, 5): the chunk being played
 STEP = ("dp", "step")  # (1,): actions of it played so far
 GOAL_SLOTS = ("dp", "goal_slots")  # (N, d): the goal the chunk was sampled for
@@ -33,15 +51,17 @@ class ChunkExecutor(TensorDictModuleBase):
         goal_key: where the goal slots come from. ``None``: the env's goal image, encoded at the
             first step of each episode; a key (e.g. a planner's current subgoal): read at each sampling.
         inference_steps: DDIM steps (default: the policy's).
+        compile: sample through ``torch.compile`` of the denoiser.
     """
 
-    def __init__(self, policy: DiffusionPolicy, encoder: SlotEncoder, replan_every: int | None = None, goal_key=None, inference_steps=None):
+    def __init__(self, policy: DiffusionPolicy, encoder: SlotEncoder, replan_every: int | None = None, goal_key=None, inference_steps=None,
+                 compile: bool = False):
         super().__init__()
         horizon = policy.cfg.horizon
         self.replan_every = horizon if replan_every is None else int(replan_every)
         if not 1 <= self.replan_every <= horizon:
             raise ValueError(f"replan_every={replan_every} must be in 1..{horizon} (the policy's horizon)")
-        self.policy, self.encoder = policy.eval(), encoder.eval()
+        self.policy, self.encoder = policy.eval().compile_denoiser(compile), encoder.eval()
         self.goal_key, self.inference_steps = goal_key, inference_steps
         goal_in = [keys.GOAL_PIXELS] if goal_key is None else [goal_key]
         self.in_keys = [keys.PIXELS, keys.EE_POS, keys.EE_VEL, IS_INIT, CHUNK, STEP, GOAL_SLOTS, *goal_in]

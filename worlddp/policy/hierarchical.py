@@ -31,7 +31,13 @@ from worlddp.planning import (
     select_targets,
 )
 from worlddp.planning.seeds import KeypointSeeds
-from worlddp.policy.executor import IS_INIT, STEP, ChunkExecutor
+from worlddp.policy.executor import (
+    IS_INIT,
+    STEP,
+    ChunkExecutor,
+    flat_reader,
+    write_flat,
+)
 
 PLANNED = ("hl", "subgoals")  # (T, N, d): the imagined frames of the current plan
 SUBGOAL = ("hl", "subgoal")  # (N, d): the one being tracked
@@ -126,12 +132,7 @@ class SubgoalScheduler(TensorDictModuleBase):
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        lead = tensordict.batch_size
-
-        def flat(key) -> torch.Tensor:  # (*lead, ...) -> (B, ...)
-            value = tensordict.get(key)
-            return value.reshape(-1, *value.shape[len(lead) :])
-
+        flat = flat_reader(tensordict)
         init = flat(IS_INIT).squeeze(-1)
         planned, goal, target = flat(PLANNED).clone(), flat(GOAL).clone(), flat(TARGET).clone()
         index, count, stage = flat(INDEX).clone(), flat(COUNT).clone(), flat(STAGE).clone()
@@ -152,9 +153,8 @@ class SubgoalScheduler(TensorDictModuleBase):
         count = count + 1
         advance = count >= self.steps_per_subgoal
         index, count = torch.where(advance, index + 1, index), torch.where(advance, torch.zeros_like(count), count)
-        for key, value in ((PLANNED, planned), (SUBGOAL, current), (INDEX, index), (COUNT, count), (STAGE, stage), (GOAL, goal),
-                           (TARGET, target), (PLAN_SECONDS, seconds), (STEP, dp_step)):
-            tensordict.set(key, value.reshape(*lead, *value.shape[1:]))
+        write_flat(tensordict, {PLANNED: planned, SUBGOAL: current, INDEX: index, COUNT: count, STAGE: stage, GOAL: goal,
+                                TARGET: target, PLAN_SECONDS: seconds, STEP: dp_step})
         return tensordict
 
 

@@ -30,7 +30,7 @@ from worlddp.planning import (
     select_targets,
 )
 from worlddp.planning.seeds import KeypointSeeds
-from worlddp.policy.executor import IS_INIT
+from worlddp.policy.executor import IS_INIT, flat_reader, write_flat
 from worlddp.policy.hierarchical import PLAN_SECONDS
 
 ACTIONS = ("mpc", "actions")  # (horizon * chunk, 5): the raw actions of the current plan
@@ -93,12 +93,7 @@ class RecedingChunkMPC(TensorDictModuleBase):
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        lead = tensordict.batch_size
-
-        def flat(key) -> torch.Tensor:  # (*lead, ...) -> (B, ...)
-            value = tensordict.get(key)
-            return value.reshape(-1, *value.shape[len(lead) :])
-
+        flat = flat_reader(tensordict)
         init = flat(IS_INIT).squeeze(-1)
         actions, goal = flat(ACTIONS).clone(), flat(GOAL).clone()
         step, limit, chunks = flat(STEP).clone(), flat(LIMIT).clone(), flat(CHUNKS).clone()
@@ -118,7 +113,6 @@ class RecedingChunkMPC(TensorDictModuleBase):
             step[i], limit[i], chunks[i] = 0, played * self.chunk, chunks[i] + played
         index = step.clamp(max=actions.shape[1] - 1)[..., None].expand(-1, 1, ACTION_DIM)
         action = torch.where(step < limit, actions.gather(1, index).squeeze(1), torch.zeros(len(step), ACTION_DIM))  # hold when spent
-        for key, value in (("action", action), (ACTIONS, actions), (STEP, step + 1), (LIMIT, limit), (CHUNKS, chunks), (GOAL, goal),
-                           (PLAN_SECONDS, seconds)):
-            tensordict.set(key, value.reshape(*lead, *value.shape[1:]))
+        write_flat(tensordict, {"action": action, ACTIONS: actions, STEP: step + 1, LIMIT: limit, CHUNKS: chunks, GOAL: goal,
+                                PLAN_SECONDS: seconds})
         return tensordict
