@@ -70,13 +70,13 @@ def test_bf16_autocast_trains_and_compile_flags_keep_models_picklable(tiny_runs,
 
     from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
     from worlddp.modules.dynamics import CDiT, CDiTConfig
-    from worlddp.planning.latent_env import LatentEnv
+    from worlddp.planning.latent_env import _DynamicsStep
 
     args = [f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", *TINY_DYNAMICS, "train.steps=3", "train.bf16=true"]
     result = run_script("recipes/train.py", *args, f"hydra.run.dir={tmp_path / 'bf16'}")
     assert result.returncode == 0, result.stderr[-3000:]
     assert all(v.dtype != torch.bfloat16 for v in _weights(tmp_path / "bf16").values()), "parameters stay float32"
     policy = DiffusionPolicy(DiffusionPolicyConfig(horizon=4, hidden=16, depth=1, heads=2)).compile_denoiser()
-    env = LatentEnv(CDiT(CDiTConfig(depth=1, heads=2)), num_objects=1, compile=True)
-    for model in (policy, env):
-        assert pickle.loads(pickle.dumps(model)) is not None  # compiled lazily, in the worker that runs it
+    step = _DynamicsStep(CDiT(CDiTConfig(depth=1, heads=2)), 30.0, compile=True)
+    for model in (policy, step):
+        assert pickle.loads(pickle.dumps(model)) is not None  # compiled lazily, in the process that runs it
