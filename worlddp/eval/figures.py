@@ -85,7 +85,8 @@ def bar_chart(title: str, names: list[str], values: list[float], width: int = 48
         y = pad + (i + 1) * (bar_h + pad)
         length = int((width - label_w - 80) * value / longest)
         draw.text((pad, y + 3), name, fill="black")
-        draw.rectangle([label_w, y, label_w + length, y + bar_h], fill=tuple(int(c) for c in ENTITY_PALETTE[2 + i]))
+        colour = ENTITY_PALETTE[2 + i % (len(ENTITY_PALETTE) - 2)]  # the object colours, cycled for many bars
+        draw.rectangle([label_w, y, label_w + length, y + bar_h], fill=tuple(int(c) for c in colour))
         draw.text((label_w + length + 6, y + 3), f"{100 * value:.1f} %", fill="black")
     return sheet
 
