@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.features import cache_identity, cache_name, open_features
+from worlddp.data.slots import SLOT_CARD, SLOT_DIR
 from worlddp.data.storage import DerivedColumns
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import SLOTS
@@ -68,10 +69,10 @@ def encode_patch_states(root: str | Path, rendition: str, backbone, pool: int, w
     num_tokens = (grid // pool) ** 2 if grid % pool == 0 else 0
     if num_tokens == 0:
         raise ValueError(f"pool={pool} does not divide the {grid} x {grid} patch grid of {rendition}: use a divisor of {grid}")
-    directory = root / "slots" / f"{PATCHES}{pool}-{cache_name(cache_identity(rendition, backbone))}"
+    directory = root / SLOT_DIR / f"{PATCHES}{pool}-{cache_name(cache_identity(rendition, backbone))}"
     length = data.episode_len
     cache = DerivedColumns(
-        directory, "slots.json", source, data.card["collection"]["episodes"], length, num_slots=num_tokens, slot_dim=backbone.feature_dim,
+        directory, SLOT_CARD, source, data.card["collection"]["episodes"], length, num_slots=num_tokens, slot_dim=backbone.feature_dim,
     )
     for slot in tqdm(cache.pending(len(data.episode_ids)), desc=f"encode {directory.name}", unit="ep", disable=not progress):
         rows = features[FEATURES][slot * length : (slot + 1) * length].float()

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.features import cache_identity, cache_name, open_features
-from worlddp.data.storage import DerivedColumns
+from worlddp.data.storage import DerivedColumns, read_json
 from worlddp.envs import get_task
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import SLOTS
@@ -61,6 +61,11 @@ def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progr
             out = torch.cat([model(rows[i : i + batch_size])[0] for i in range(0, length, batch_size)])
         cache.commit(slot, TensorDict({SLOTS: out}, batch_size=[length]))
     return directory
+
+
+def run_slot_card(cfg) -> dict:
+    """The card of the state cache a training run read (``cfg.data`` / slots / ``cfg.slots``)."""
+    return read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
 
 
 def open_slots(root: str | Path, name: str) -> TensorDictBase:

@@ -10,14 +10,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import torch
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data.play_suite import play_suite
-from worlddp.data.slots import SLOT_CARD, SLOT_DIR
-from worlddp.data.storage import read_json
+from worlddp.data.slots import run_slot_card
 from worlddp.envs import get_task
 from worlddp.envs.suites import (
     DEFAULT_SUITE_SEED,
@@ -157,7 +154,7 @@ def hecrl_method(cfg: DictConfig) -> Method:
     if cfg.subgoal_run is None:
         raise ValueError("method=hecrl needs subgoal_run=RUN (a recipes/train.py stage=subgoals run on the policy's slot cache)")
     run_cfg = run_config(cfg.subgoal_run)
-    slot_card = read_json(Path(run_cfg.data) / SLOT_DIR / run_cfg.slots / SLOT_CARD)
+    slot_card = run_slot_card(run_cfg)
     if (slot_card["num_slots"], slot_card["slot_dim"]) != trained.encoder.slot_shape:
         raise ValueError(f"the subgoal generator's slots {slot_card['num_slots']} x {slot_card['slot_dim']} and the policy's {trained.encoder.slot_shape} differ")
     _, generator = load_run(cfg.subgoal_run, lambda c: build_subgoal_model(c, slot_card), "subgoals")

@@ -8,8 +8,7 @@ from pathlib import Path
 import torch
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.slots import SLOT_CARD, SLOT_DIR, load_oce_run, open_slots
-from worlddp.data.storage import read_json
+from worlddp.data.slots import load_oce_run, open_slots, run_slot_card
 from worlddp.envs import get_task, keys
 from worlddp.eval.figures import rollout_sheet
 from worlddp.modules.oce import SLOTS
@@ -30,7 +29,7 @@ ROLLOUT_STEPS = 4
 def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | None, out_dir: Path, batch_size: int = 64) -> dict:
     dynamics_run = Path(dynamics_run)
     cfg = run_config(dynamics_run)
-    slot_card = read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
+    slot_card = run_slot_card(cfg)
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     oce_cfg, oce, _, _ = load_oce_run(slot_card["source"]["run"])
     data = PlayData(cfg.data, rendition=oce_cfg.rendition)

@@ -10,7 +10,6 @@ The loss is the next-embedding MSE plus ``sigreg_weight`` x SIGReg of each time 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -116,7 +115,3 @@ class LeWMEncoder(nn.Module):
     def slot_shape(self) -> tuple[int, int]:
         return 1, self.model.cfg.embed_dim
 
-
-def sigreg_reference(n: int, d: int, projections: int = 256, knots: int = 17) -> float:
-    """SIGReg of ``n`` standard-normal samples (what a well-spread embedding scores), for logging."""
-    return float(sigreg(torch.randn(n, d), projections, knots)) if n > 1 else math.nan

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import torch.nn as nn
 
-from worlddp.data.slots import SLOT_CARD, SLOT_DIR
+from worlddp.data.slots import run_slot_card
 from worlddp.data.storage import RENDITION_CARD, RENDITIONS, load_card, read_json
 from worlddp.envs import get_task
 from worlddp.modules.dynamics import ContactHead
@@ -59,7 +59,7 @@ def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = 
         if contact_run is not None:
             raise ValueError("a LeWM world model has no contact head: pass contact_run=null")
         return _load_lewm(dynamics_run, dyn_cfg)
-    slot_card = read_json(Path(dyn_cfg.data) / SLOT_DIR / dyn_cfg.slots / SLOT_CARD)
+    slot_card = run_slot_card(dyn_cfg)
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     task = load_card(dyn_cfg.data)["task"]
     encoder, image_size, look = load_state_encoder(dyn_cfg.data, slot_card)

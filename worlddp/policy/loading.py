@@ -7,8 +7,8 @@ from pathlib import Path
 
 import torch.nn as nn
 
-from worlddp.data.slots import SLOT_CARD, SLOT_DIR
-from worlddp.data.storage import load_card, read_json
+from worlddp.data.slots import run_slot_card
+from worlddp.data.storage import load_card
 from worlddp.modules.diffusion import DiffusionPolicy
 from worlddp.policy.encoder import load_state_encoder
 from worlddp.train.policy_stage import build_policy
@@ -27,7 +27,7 @@ class TrainedPolicy:
 def load_trained_policy(run: str | Path) -> TrainedPolicy:
     """A ``stage=policy`` run, the encoder of its state cache (OCE slots or patches) and its rendition."""
     cfg = run_config(run)
-    slot_card = read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
+    slot_card = run_slot_card(cfg)
     _, policy = load_run(run, lambda c: build_policy(c, slot_card), "policy")
     encoder, image_size, look = load_state_encoder(cfg.data, slot_card)
     task = load_card(cfg.data)["task"]

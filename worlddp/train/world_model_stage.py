@@ -12,8 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data import keys as dk
 from worlddp.data.dataset import PlayData
-from worlddp.data.slots import SLOT_CARD, SLOT_DIR, load_oce_run, open_slots
-from worlddp.data.storage import read_json
+from worlddp.data.slots import SLOT_DIR, load_oce_run, open_slots, run_slot_card
 from worlddp.envs import get_task, keys
 from worlddp.modules.dynamics import (
     ActionEncoder,
@@ -77,7 +76,7 @@ def open_slot_data(cfg: DictConfig) -> tuple[PlayData, dict]:
         caches = sorted(p.name for p in (Path(cfg.data) / SLOT_DIR).glob("*")) if (Path(cfg.data) / SLOT_DIR).exists() else []
         raise ValueError(f"stage={cfg.stage} needs slots=NAME, a slot cache of {cfg.data} (there: {caches or 'none'}; make one with recipes/encode.py)")
     data.join(open_slots(cfg.data, cfg.slots))
-    return data, read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
+    return data, run_slot_card(cfg)
 
 
 def fixed_batches(buffer, seed: int) -> list:
