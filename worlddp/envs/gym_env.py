@@ -25,6 +25,11 @@ def _box(shape, dtype, low=-np.inf, high=np.inf) -> spaces.Box:
     return spaces.Box(low=low, high=high, shape=shape, dtype=dtype)
 
 
+def channels_first(image: np.ndarray) -> np.ndarray:
+    """(H, W, 3) -> (3, H, W), contiguous (torch.distributed sends only contiguous tensors)."""
+    return np.ascontiguousarray(image.transpose(2, 0, 1))
+
+
 class OGBenchTask(gym.Env):
     """A worlddp task as a gymnasium env (use ``worlddp.envs.make_env`` for the TorchRL env).
 
@@ -136,7 +141,7 @@ class OGBenchTask(gym.Env):
         sim = self.sim
         sim.set_state(self.episode.goal)
         self._goal_objects = sim.object_state()
-        self._goal_pixels = sim.render().transpose(2, 0, 1)
+        self._goal_pixels = channels_first(sim.render())
         self.goal_entity_labels = sim.render_labels() if self.render_masks else None
         sim.set_state(self.episode.start)
         sim.set_goal(self._goal_objects)
@@ -171,7 +176,7 @@ class OGBenchTask(gym.Env):
                 privileged[f"{prefix}drawer_pos"] = np.array([obj.drawer_pos], dtype=np.float32)
                 privileged[f"{prefix}window_pos"] = np.array([obj.window_pos], dtype=np.float32)
         return {
-            keys.PIXELS: sim.render().transpose(2, 0, 1),
+            keys.PIXELS: channels_first(sim.render()),
             keys.GOAL_PIXELS: self._goal_pixels,
             keys.ENTITY_MASKS: masks,
             keys.CONTACT: sim.contacts().astype(np.uint8),

@@ -11,6 +11,7 @@ logic), which is why ``ogbench`` is pinned.
 from __future__ import annotations
 
 import os
+import threading
 import warnings
 
 import mujoco
@@ -125,6 +126,7 @@ class Simulator:
             raise ValueError(f"look={look!r} is not one of {LOOKS}")
         self.image_size = check_image_size(image_size)
         self.look = look
+        self._renderers: dict[int, mujoco.Renderer] = {}  # per thread: a GL context is current in one thread
         self._env = make_ogbench_env(ogbench_id, self.image_size, mode)
         self._compile_without_rendering()
         self._style(light_diffuse)
@@ -274,12 +276,17 @@ class Simulator:
 
     # ------------------------------------------------------------------------------------ rendering
     def _renderer_ready(self) -> None:
-        if self._env._renderer is not None:
-            return
-        try:
-            self._env._initialize_renderer()
-        except Exception as error:  # the GL stack fails in many ways (ImportError, RuntimeError, FatalError)
-            raise _backend_error(error) from error
+        """A renderer whose GL context belongs to the calling thread: an EGL / OSMesa context is current in
+        one thread only, and some workers (Ray actors) step an env on another thread than made it."""
+        thread = threading.get_ident()
+        if thread not in self._renderers:
+            self._env._renderer = None
+            try:
+                self._env._initialize_renderer()
+            except Exception as error:  # the GL stack fails in many ways (ImportError, RuntimeError, FatalError)
+                raise _backend_error(error) from error
+            self._renderers[thread] = self._env._renderer  # kept: closing it needs its own thread
+        self._env._renderer = self._renderers[thread]
 
     def render(self) -> np.ndarray:
         """(H, W, 3) uint8 RGB from ``front_pixels``."""
