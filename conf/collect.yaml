@@ -6,5 +6,8 @@ episode_len: 200     # steps per episode (stable-worldmodel's recipe)
 seed: 0
 oracle: plan         # plan: OGBench "play" oracles (smoothed plan noise); markov: OGBench "noisy" oracles
 noise: 0.1           # plan noise, or the upper end of the per-episode Markov noise level
-workers: 1           # collector worker processes (MultiSyncCollector when > 1)
+workers: 1           # collector worker processes
+collector:
+  backend: process   # process: local (MultiSyncCollector when workers > 1) | distributed: torch.distributed | ray
+  options: {}        # the backend collector's own, e.g. {launcher: submitit, slurm_kwargs: {...}} for distributed
 out: ???             # the dataset directory

@@ -1,12 +1,13 @@
 """State pass of the play data: OGBench oracles through TorchRL collectors into a dataset directory.
 
     python recipes/collect.py task=cube-single episodes=100 episode_len=200 workers=2 out=data/cube-single
+    python recipes/collect.py ... workers=4 collector.backend=distributed   # TorchRL's DistributedCollector (torch.distributed)
 """
 
 from __future__ import annotations
 
 import hydra
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.data.collect import CollectionConfig, collect
@@ -17,7 +18,8 @@ def main(cfg: DictConfig) -> dict:
     config = CollectionConfig(
         task=cfg.task, episodes=cfg.episodes, episode_len=cfg.episode_len, seed=cfg.seed, oracle=cfg.oracle, noise=cfg.noise
     )
-    card = collect(cfg.out, config, workers=cfg.workers)
+    options = OmegaConf.to_container(cfg.collector.options, resolve=True)
+    card = collect(cfg.out, config, workers=cfg.workers, backend=cfg.collector.backend, options=options)
     print(f"{cfg.out}: {card['counts']}")
     return card
 

@@ -150,13 +150,14 @@ def run_until_killed(command: list[str], card: Path, min_episodes: int, timeout:
 
 
 def test_sigkill_then_rerun_gives_exactly_the_uninterrupted_episodes(tmp_path):
+    """Killed with two local workers, finished by two torch.distributed workers: the episodes of one."""
     config = ["task=cube-single", "episodes=8", "episode_len=30", "seed=3"]
     reference, killed = tmp_path / "reference", tmp_path / "killed"
     collect(reference, CollectionConfig("cube-single", episodes=8, episode_len=30, seed=3), progress=False)
     command = [sys.executable, "recipes/collect.py", *config, f"out={killed}", f"hydra.run.dir={tmp_path / 'run'}"]
     run_until_killed(command + ["workers=2"], killed / CARD, min_episodes=2)
     assert 2 <= load_card(killed)["counts"]["episodes"] < 8
-    subprocess.run(command + ["workers=1"], cwd=ROOT, check=True, capture_output=True, timeout=300)
+    subprocess.run(command + ["workers=2", "collector.backend=distributed"], cwd=ROOT, check=True, capture_output=True, timeout=300)
     for key in (keys.QPOS, keys.QVEL, dk.ACTION, keys.CONTACT, dk.STEP):
         ref, got = by_episode(reference, key), by_episode(killed, key)
         assert sorted(got) == sorted(ref) == list(range(8)), "every episode exactly once"

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector, MultiSyncCollector
 from tqdm import tqdm
 
+from worlddp.collectors import make_collector
 from worlddp.data import keys as dk
 from worlddp.data.play_env import PlayEnv
 from worlddp.data.play_policy import ORACLE_KINDS, OraclePlayPolicy
@@ -140,37 +140,31 @@ def _worker_lists(ids: list[int], workers: int) -> list[list[int]]:
     return [lst + [next(pad) for _ in range(length - len(lst))] for lst in lists]
 
 
-def _make_collector(config: CollectionConfig, lists: list[list[int]]):
+def _make_collector(config: CollectionConfig, lists: list[list[int]], backend: str, options: dict | None):
     env_fns = [partial(PlayEnv, config.task, lst, config.episode_len, config.seed) for lst in lists]
-    policy_factory = partial(OraclePlayPolicy, config.task, config.seed, config.oracle, config.noise)
-    per_worker = config.episode_len  # one whole episode per worker per batch
-    total = len(lists) * len(lists[0]) * per_worker
-    if len(lists) == 1:
-        return Collector(
-            env_fns[0],
-            policy_factory=policy_factory,
-            frames_per_batch=per_worker,
-            total_frames=total,
-            auto_register_policy_transforms=False,
-        )
-    return MultiSyncCollector(
+    return make_collector(
         env_fns,
-        policy_factory=policy_factory,
-        frames_per_batch=per_worker * len(lists),
-        total_frames=total,
-        num_sub_threads=1,
+        policy_factory=partial(OraclePlayPolicy, config.task, config.seed, config.oracle, config.noise),
+        frames_per_worker=config.episode_len,  # one whole episode per worker per batch
+        rounds=len(lists[0]),
+        backend=backend,
+        options=options,
+        auto_register_policy_transforms=False,
     )
 
 
-def collect(root: str | Path, config: CollectionConfig, workers: int = 1, progress: bool = True) -> dict:
-    """Collect (or finish collecting) the play dataset of ``config`` into ``root``; returns the card."""
+def collect(
+    root: str | Path, config: CollectionConfig, workers: int = 1, progress: bool = True, backend: str = "process", options: dict | None = None
+) -> dict:
+    """Collect (or finish collecting) the play dataset of ``config`` into ``root`` with ``workers`` workers
+    of a ``worlddp.collectors`` backend (``options``: the backend's own); returns the card."""
     if workers < 1:
         raise ValueError(f"workers={workers} must be at least 1")
     writer = PlayWriter(root, config)
     bar = tqdm(total=config.episodes, initial=writer.done, desc=f"collect {config.task}", unit="ep", disable=not progress)
     while ids := writer.pending():
         lists = _worker_lists(ids, min(workers, len(ids)))
-        collector = _make_collector(config, lists)
+        collector = _make_collector(config, lists, backend, options)
         try:
             for batch in collector:
                 episodes = split_episodes(batch, config.episode_len)
