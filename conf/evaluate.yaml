@@ -19,7 +19,11 @@ suite: test           # test: the task's seeded 50-episode suite | play: frame -
 episodes: 50          # the suite's first episodes
 play_offset: 40
 budget: null          # env steps per episode (null: the task's, 200 / 600 / 200 / 400)
-workers: 1            # collector processes (TorchRL MultiSyncCollector when > 1); same numbers as 1
+workers: 1            # collector workers; the same numbers for any count and backend
+collector:
+  backend: process    # process: local (MultiSyncCollector when workers > 1) | distributed: torch.distributed | ray
+  options: {}         # the backend collector's own, e.g. {launcher: submitit, slurm_kwargs: {...}} for distributed
+device: cpu           # where the policies run (cuda: encoders, planner and DP on the GPU; the envs stay on the CPU)
 videos: 2             # the first episodes saved as GIFs (camera | goal | current subgoal as masks)
 steps_per_subgoal: null  # worlddp, hecrl: env steps per subgoal (null: the DP's horizon, one chunk each)
 stages: null          # worlddp: per-stage cost targets (null: the task's, e.g. one cube at a time)

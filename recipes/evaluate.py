@@ -5,6 +5,7 @@
     python recipes/evaluate.py task=cube-single method=dp policy_run=runs/policy suite=play
     python recipes/evaluate.py -m method=worlddp,dp planner=pf,cem ...     # then recipes/report.py
     python recipes/evaluate.py -m row=worlddp,wo_pf,wo_cp,dp40,dinowm runs=PIPELINE_DIR   # the paper's rows
+    python recipes/evaluate.py ... device=cuda workers=4 collector.backend=distributed     # GPU policies, torch.distributed workers
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.envs import get_task
@@ -33,7 +34,10 @@ def main(cfg: DictConfig) -> dict:
     method = METHODS[cfg.method.name](cfg)
     suite = episode_suite(cfg, cfg.task)
     budget = cfg.budget or get_task(cfg.task).budget
-    metrics = evaluate_method(method, suite, budget, out_dir, workers=cfg.workers, seed=cfg.seed, videos=cfg.videos)
+    metrics = evaluate_method(
+        method, suite, budget, out_dir, workers=cfg.workers, seed=cfg.seed, videos=cfg.videos, device=cfg.device,
+        backend=cfg.collector.backend, options=OmegaConf.to_container(cfg.collector.options, resolve=True),
+    )
     metrics["suite"] = str(cfg.suite)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     (out_dir / "results.md").write_text(results_markdown(metrics))

@@ -87,7 +87,12 @@ def test_the_policy_state_persists_under_a_collector():
     assert planned == [0, 6, 8], "replans after 6 steps, and again when the second episode starts at frame 8"
 
 
-def test_two_workers_give_the_numbers_of_one():
+def _untimed(records: list[dict]) -> list[dict]:
+    """Episode records without their planning times (which differ run to run), with the plan counts."""
+    return [{k: v for k, v in r.items() if k != "plan_seconds"} | {"plans": len(r["plan_seconds"])} for r in records]
+
+
+def test_two_workers_give_the_numbers_of_one_locally_and_over_torch_distributed():
     from worlddp.envs.suites import generate_suite
 
     policy = tiny_worlddp("cube-single")
@@ -95,6 +100,19 @@ def test_two_workers_give_the_numbers_of_one():
     suite = generate_suite("cube-single", 3, seed=5)
     one, _ = run_episodes(method, suite, budget=7, workers=1, seed=3)
     two, _ = run_episodes(method, suite, budget=7, workers=2, seed=3)
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "plan_seconds"} | {"plans": len(r["plan_seconds"])} for r in rows]  # noqa: E731
+    distributed, _ = run_episodes(method, suite, budget=7, workers=2, seed=3, backend="distributed", device="cpu")
     assert [r["episode"] for r in one] == [0, 1, 2]
-    assert strip(one) == strip(two)
+    assert _untimed(one) == _untimed(two) == _untimed(distributed)
+
+
+def test_the_ray_backend_gives_the_numbers_of_one_worker():
+    """Runs where Ray is installed (pip install -e ".[distributed]"); the CI installs only the test extra."""
+    pytest.importorskip("ray")
+    from worlddp.envs.suites import generate_suite
+
+    policy = tiny_worlddp("cube-single")
+    method = Method("worlddp", "cube-single", policy, policy.primer(), SIZE, "fast")
+    suite = generate_suite("cube-single", 3, seed=5)
+    one, _ = run_episodes(method, suite, budget=7, workers=1, seed=3, progress=False)
+    ray, _ = run_episodes(method, suite, budget=7, workers=2, seed=3, backend="ray", progress=False)
+    assert _untimed(one) == _untimed(ray)

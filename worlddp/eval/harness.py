@@ -1,5 +1,6 @@
 """The evaluation harness: any method's TorchRL policy over a stored episode suite, run by TorchRL
-collectors (one process, or ``workers`` processes each taking every N-th episode), scored the same way.
+collectors (one process, or ``workers`` workers of a ``worlddp.collectors`` backend, each taking every
+N-th episode), scored the same way.
 
 Each episode runs to the task's budget; results are read at its last step. Episodes reseed torch from
 their suite index (``EpisodeSeeding``), so N workers give exactly the numbers of one.
@@ -19,8 +20,10 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torchrl.envs import EnvBase
 from tqdm import tqdm
 
+from worlddp.collectors import make_collector
 from worlddp.envs import get_task, keys, make_env
 from worlddp.envs.suites import EpisodeSuite
 from worlddp.eval.figures import save_episode_video
@@ -45,23 +48,31 @@ class Method:
     decode_subgoal: Callable | None = None  # (K, N, d) slots -> (K, g, g) uint8 entity ids
     info: dict = field(default_factory=dict)
 
+    def to(self, device: str | torch.device) -> Method:
+        """Moves the policy to ``device``, and the latent envs of its planners with it (their specs too)."""
+        self.policy.to(device)
+        for module in self.policy.modules():
+            if isinstance(module, EnvBase):
+                module.to(device)
+        return self
 
-def device_name() -> str:
-    if torch.cuda.is_available():
-        return torch.cuda.get_device_name()
+
+def device_name(device: str | None = None) -> str:
+    """The card's name when ``device`` is a CUDA device, else the CPU's."""
+    if device is not None and torch.device(device).type == "cuda":
+        return torch.cuda.get_device_name(device)
     return f"cpu: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (1 torch thread per worker)"
 
 
 class _EnvFactory:
     """Picklable env constructor for collector workers (the method's env settings and policy-state
-    primer, every ``stride``-th suite episode from ``start``); one torch thread per worker."""
+    primer, every ``stride``-th suite episode from ``start``)."""
 
-    def __init__(self, method: Method, suite: EpisodeSuite, budget: int, start: int, stride: int, seed: int, threads: int):
+    def __init__(self, method: Method, suite: EpisodeSuite, budget: int, start: int, stride: int, seed: int):
         self.task, self.image_size, self.look, self.primer = method.task, method.image_size, method.look, method.primer
-        self.suite, self.budget, self.start, self.stride, self.seed, self.threads = suite, budget, start, stride, seed, threads
+        self.suite, self.budget, self.start, self.stride, self.seed = suite, budget, start, stride, seed
 
     def __call__(self):
-        torch.set_num_threads(self.threads)
         env = make_env(
             self.task, image_size=self.image_size, look=self.look, seed=self.seed, episodes=self.suite, budget=self.budget,
             render_masks=False, suite_start=self.start, suite_stride=self.stride,
@@ -88,20 +99,23 @@ class EpisodeSeeding(TensorDictModuleBase):
 
 
 
-def run_episodes(method: Method, suite: EpisodeSuite, budget: int, workers: int = 1, seed: int = 0, video_episodes: int = 0, progress: bool = True):
-    """(one record per suite episode, the first ``video_episodes`` episodes' frames) from collectors."""
-    from torchrl.collectors import Collector, MultiSyncCollector
-
+def run_episodes(
+    method: Method, suite: EpisodeSuite, budget: int, workers: int = 1, seed: int = 0, video_episodes: int = 0, progress: bool = True,
+    backend: str = "process", options: dict | None = None, device: str | None = None,
+):
+    """(one record per suite episode, the first ``video_episodes`` episodes' frames) from ``workers``
+    collector workers of a ``worlddp.collectors`` backend; the policy is moved to and runs on ``device``
+    (default: where it is), the envs on the CPU."""
     count = len(suite)
     workers = max(1, min(workers, count))
-    rounds = math.ceil(count / workers)
+    if device is not None:
+        method.to(device)
     policy = TensorDictSequential(EpisodeSeeding(seed), method.policy)
-    factories = [_EnvFactory(method, suite, budget, w, workers, seed, threads=1) for w in range(workers)]
-    frames = rounds * workers * budget
-    if workers == 1:
-        collector = Collector(factories[0], policy, frames_per_batch=budget, total_frames=frames)
-    else:
-        collector = MultiSyncCollector(factories, policy, frames_per_batch=workers * budget, total_frames=frames)
+    factories = [_EnvFactory(method, suite, budget, w, workers, seed) for w in range(workers)]
+    collector = make_collector(
+        factories, policy=policy, frames_per_worker=budget, rounds=math.ceil(count / workers), backend=backend, options=options,
+        policy_device=device,
+    )
     records, videos = {}, {}
     bar = tqdm(total=count, desc=f"{method.name} episodes", unit="ep", disable=not progress)
     try:
@@ -158,14 +172,17 @@ def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
     return out
 
 
-def evaluate_method(method: Method, suite: EpisodeSuite, budget: int, out_dir: Path, workers: int = 1, seed: int = 0, videos: int = 2) -> dict:
+def evaluate_method(
+    method: Method, suite: EpisodeSuite, budget: int, out_dir: Path, workers: int = 1, seed: int = 0, videos: int = 2,
+    backend: str = "process", options: dict | None = None, device: str | None = None,
+) -> dict:
     began = time.perf_counter()
-    records, frames = run_episodes(method, suite, budget, workers, seed, videos)
+    records, frames = run_episodes(method, suite, budget, workers, seed, videos, backend=backend, options=options, device=device)
     wall = time.perf_counter() - began
-    metrics = {"method": method.name, "task": method.task, **method.info, "budget": budget, "workers": workers, "seed": seed}
+    metrics = {"method": method.name, "task": method.task, **method.info, "budget": budget, "workers": workers, "backend": backend, "seed": seed}
     num_cubes = sum(name.startswith("cube") for name in get_task(method.task).objects)
     metrics |= summarise(records, method.task, num_cubes)
-    metrics |= {"device": device_name(), "wall_seconds": wall, "per_episode": records}
+    metrics |= {"device": device_name(device), "wall_seconds": wall, "per_episode": records}
     for index, episode in frames.items():
         save_episode_video(episode, out_dir / f"episode_{index:03d}.gif", method.decode_subgoal)
     return metrics
