@@ -25,6 +25,7 @@ train:
   eval_every: 250
   seed: 0
   bf16: false         # bfloat16 autocast of the forward pass
+  device: cpu         # cpu | cuda (torchrun: one GPU per rank, NCCL); the replay buffers stay on the CPU
 
 loss:
   tversky_weight: 1.0   # the paper's lambda_oce

@@ -205,7 +205,8 @@ class DiffusionPolicy(nn.Module):
     def sample(self, context: torch.Tensor, steps: int | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
         net = self._denoiser()
         cond = self.normalizer.context(context)
-        x = torch.randn(context.shape[0], self.cfg.horizon, self.cfg.sample_dim, generator=generator, device=context.device)
+        noise_device = generator.device if generator is not None else context.device  # a CPU generator may drive GPU sampling
+        x = torch.randn(context.shape[0], self.cfg.horizon, self.cfg.sample_dim, generator=generator, device=noise_device).to(context.device)
         times = self.schedule.timesteps(steps or self.cfg.inference_steps)
         for i, t in enumerate(times):
             eps = net(x, torch.full((x.shape[0],), t, device=x.device), cond)

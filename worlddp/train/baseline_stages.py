@@ -26,7 +26,7 @@ from worlddp.modules.dynamics import ActionEncoder, ActionEncoderConfig
 from worlddp.modules.lewm import LeWMConfig, LeWorldModel, sigreg
 from worlddp.modules.oce import SLOTS
 from worlddp.train.policy_stage import NORMALIZER_BATCHES, pair_context
-from worlddp.train.trainer import TrainConfig, Trainer, make_logger
+from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_device
 from worlddp.train.world_model_stage import (
     VAL_BATCHES,
     finish_run,
@@ -45,8 +45,8 @@ def build_lewm(cfg: DictConfig) -> LeWorldModel:
 
 def _with_embeddings(model: LeWorldModel, window):
     """The window with its frames' embeddings as ``slots``, for the open-loop error of the world model."""
-    out = window.clone(False)
-    out.set(SLOTS, model.embed(window[keys.PIXELS]))
+    out = window.to(model_device(model)).clone(False)  # not in place: the validation windows stay as they are
+    out.set(SLOTS, model.embed(out[keys.PIXELS]))
     return out
 
 
@@ -117,6 +117,7 @@ def subgoal_errors(model: DiffusionPolicy, triples: list, seed: int = 0) -> dict
     generator = torch.Generator().manual_seed(seed)
     sampled = copy = 0.0
     for batch in triples:
+        batch = batch.to(model_device(model))
         truth = batch[SUBGOAL]
         sampled += F.mse_loss(model.sample(pair_context(batch), generator=generator), truth).item()
         copy += F.mse_loss(batch[SLOTS], truth).item()

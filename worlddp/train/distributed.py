@@ -1,8 +1,8 @@
 """Data-parallel training under ``torchrun``: the process group, and each rank's share of a batch.
 
 ``torchrun --nproc_per_node=N recipes/train.py ...`` starts N copies of the recipe; ``init_distributed``
-joins them (gloo on CPU, NCCL on CUDA, chosen from the device) and the ``Trainer`` wraps its loss in
-``DistributedDataParallel``. Every rank draws the same global batch from the replay buffer (the sampling
+joins them (gloo on CPU, NCCL with ``train.device=cuda``, each rank on GPU ``LOCAL_RANK``) and the
+``Trainer`` wraps its loss in ``DistributedDataParallel``. Every rank draws the same global batch from the replay buffer (the sampling
 generator is seeded alike and saved in the checkpoint) and trains on its contiguous slice of it, so N
 ranks see exactly the batches of one process with the same global ``batch_size`` and the averaged
 gradients equal the single-process gradient of the whole batch. Rank 0 alone logs, evaluates and writes
@@ -18,11 +18,14 @@ import torch
 import torch.distributed as dist
 from tensordict import TensorDictBase
 
+DEVICES = ("cpu", "cuda")
+
 
 @dataclass(frozen=True)
 class DistributedContext:
     rank: int = 0
     world_size: int = 1
+    local_rank: int = 0  # the rank on this machine: its GPU
 
     @property
     def enabled(self) -> bool:
@@ -33,14 +36,30 @@ class DistributedContext:
         return self.rank == 0
 
 
-def init_distributed() -> DistributedContext:
-    """The process group of a ``torchrun`` launch (``WORLD_SIZE`` > 1), or a single-process context."""
+def init_distributed(device: str = "cpu") -> DistributedContext:
+    """The process group of a ``torchrun`` launch (``WORLD_SIZE`` > 1), or a single-process context;
+    NCCL when the ranks train on ``cuda``, gloo on the CPU."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world == 1:
         return DistributedContext()
     if not dist.is_initialized():
-        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    return DistributedContext(dist.get_rank(), dist.get_world_size())
+        dist.init_process_group("nccl" if device == "cuda" else "gloo")
+    return DistributedContext(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
+
+
+def training_device(device: str, ctx: DistributedContext) -> torch.device:
+    """The CPU, or (``device="cuda"``) this rank's GPU, ``cuda:LOCAL_RANK``, made the current one."""
+    if device not in DEVICES:
+        raise ValueError(f"train.device={device!r} is not one of {', '.join(DEVICES)}")
+    if device == "cpu":
+        return torch.device("cpu")
+    if torch.cuda.device_count() <= ctx.local_rank:
+        raise RuntimeError(
+            f"train.device=cuda but rank {ctx.rank} sees {torch.cuda.device_count()} GPUs (it needs GPU {ctx.local_rank}): "
+            "train.device=cpu, or at most one process per GPU"
+        )
+    torch.cuda.set_device(ctx.local_rank)
+    return torch.device("cuda", ctx.local_rank)
 
 
 def shard(batch: TensorDictBase, ctx: DistributedContext) -> TensorDictBase:

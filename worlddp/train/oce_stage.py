@@ -22,7 +22,7 @@ from worlddp.modules.oce import (
     oce_loss,
     patch_targets,
 )
-from worlddp.train.trainer import TrainConfig, Trainer, make_logger
+from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_device
 
 VAL_FRAMES = 512  # fixed validation frames: evenly spaced over the validation episodes
 
@@ -65,7 +65,8 @@ def train_oce(cfg: DictConfig, out_dir: Path) -> dict:
     _, val_labels = patch_targets(val[dk.ENTITY_LABELS].long(), num_entities, backbone.patch_size)
 
     def evaluate(step: int) -> dict:
-        logits = torch.cat([model(val[FEATURES][i : i + 128])[1] for i in range(0, len(rows), 128)])
+        device = model_device(model)
+        logits = torch.cat([model(val[FEATURES][i : i + 128].to(device))[1].cpu() for i in range(0, len(rows), 128)])
         ious = mask_iou(logits, val_labels, num_entities)
         return {"miou": float(ious.nanmean())} | {f"iou_{name}": float(v) for name, v in zip(spec.entities, ious)}
 
@@ -77,7 +78,7 @@ def train_oce(cfg: DictConfig, out_dir: Path) -> dict:
         return result
     shown = torch.linspace(0, len(rows) - 1, min(6, len(rows))).long()  # spread over the validation frames
     with torch.no_grad():
-        logits = model(val[FEATURES][shown])[1]
+        logits = model(val[FEATURES][shown].to(model_device(model)))[1].cpu()
     picture = mask_comparison(
         val[keys.PIXELS][shown].numpy(),
         logits.argmax(1).reshape(-1, grid, grid).numpy().astype("uint8"),

@@ -22,7 +22,7 @@ from worlddp.modules.diffusion import (
     policy_context,
 )
 from worlddp.modules.oce import SLOTS
-from worlddp.train.trainer import TrainConfig, Trainer, make_logger
+from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_device
 from worlddp.train.world_model_stage import (
     VAL_BATCHES,
     finish_run,
@@ -55,10 +55,11 @@ def chunk_errors(policy: DiffusionPolicy, pairs: list, mean_chunk: torch.Tensor,
     generator = torch.Generator().manual_seed(seed)
     sampled = zero = mean = 0.0
     for batch in pairs:
+        batch = batch.to(model_device(policy))
         truth = batch[dk.ACTION_CHUNK]
         sampled += F.mse_loss(policy.sample(pair_context(batch), generator=generator), truth).item()
         zero += truth.pow(2).mean().item()
-        mean += F.mse_loss(mean_chunk.expand_as(truth), truth).item()
+        mean += F.mse_loss(mean_chunk.to(truth.device).expand_as(truth), truth).item()
     n = len(pairs)
     return {"chunk_mse": sampled / n, "zero_mse": zero / n, "mean_mse": mean / n, "ratio_to_zero": sampled / zero, "ratio_to_mean": sampled / mean}
 

@@ -27,6 +27,7 @@ from worlddp.train.distributed import (
     init_distributed,
     is_main_process,
     shard,
+    training_device,
 )
 
 CHECKPOINT = "last.pt"
@@ -70,6 +71,12 @@ class TrainConfig:
     eval_every: int = 0  # 0: only at the end
     seed: int = 0
     bf16: bool = False  # bfloat16 autocast of the forward pass (parameters, optimiser and loss reduction stay float32)
+    device: str = "cpu"  # cpu | cuda (under torchrun: each rank's GPU LOCAL_RANK); batches are sampled on the CPU
+
+
+def model_device(model: nn.Module) -> torch.device:
+    """Where ``model``'s parameters are (the trainer's device, once it has moved the model there)."""
+    return next(model.parameters()).device
 
 
 def make_logger(backend: str, out_dir: Path, experiment: str, mode: str = "offline"):
@@ -84,6 +91,13 @@ def make_logger(backend: str, out_dir: Path, experiment: str, mode: str = "offli
         os.environ.setdefault("WANDB_MODE", mode)
         kwargs["wandb_kwargs"] = {"mode": mode, "project": "worlddp", "dir": str(out_dir)}
     return get_logger(backend, logger_name=str(out_dir), experiment_name=experiment, **kwargs)
+
+
+def _to_device(batch, device: torch.device):
+    """A batch (a TensorDict, a tensor or a dict of them) on ``device``."""
+    if isinstance(batch, dict):
+        return {key: _to_device(value, device) for key, value in batch.items()}
+    return batch.to(device)
 
 
 class _LossForward(nn.Module):
@@ -110,6 +124,9 @@ class Trainer:
         after_step: optional ``after_step(model)`` after each optimiser step (e.g. an EMA update; its state
             must live in the model's state dict to survive a resume).
         distributed: the process group (default: ``init_distributed()``, from torchrun's environment).
+
+    The model moves to ``cfg.device`` and every batch follows it; ``evaluate`` runs with the model there
+    (``model_device(model)`` tells where, for its own tensors).
     """
 
     def __init__(
@@ -126,7 +143,9 @@ class Trainer:
         distributed: DistributedContext | None = None,
     ):
         self.model, self.loss_fn, self.sample, self.generator = model, loss_fn, sample, generator
-        self.dist = distributed or init_distributed()
+        self.dist = distributed or init_distributed(cfg.device)
+        self.device = training_device(cfg.device, self.dist)
+        model.to(self.device)
         self.after_step = after_step
         self.cfg, self.out_dir, self.logger, self.evaluate = cfg, Path(out_dir), logger, evaluate
         params = [p for p in model.parameters() if p.requires_grad]
@@ -151,7 +170,7 @@ class Trainer:
             "step": self.step,
             "generator": self.generator.get_state(),
             "torch_rng": torch.get_rng_state(),
-        }
+        } | ({"cuda_rng": torch.cuda.get_rng_state(self.device)} if self.device.type == "cuda" else {})
 
     def save(self) -> Path:
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -169,6 +188,8 @@ class Trainer:
         self.step = state["step"]
         self.generator.set_state(state["generator"])
         torch.set_rng_state(state["torch_rng"])
+        if self.device.type == "cuda" and "cuda_rng" in state:
+            torch.cuda.set_rng_state(state["cuda_rng"], self.device)
 
     # ------------------------------------------------------------------------------------------ loop
     def _log(self, scalars: dict) -> None:
@@ -192,12 +213,12 @@ class Trainer:
         self.model.train()
         forward = _LossForward(self.model, self.loss_fn)
         if self.dist.enabled:
-            forward = DistributedDataParallel(forward)
+            forward = DistributedDataParallel(forward, device_ids=[self.device.index] if self.device.type == "cuda" else None)
         metrics: dict = {}
         bar = tqdm(total=self.cfg.steps, initial=self.step, desc="train", disable=not progress or not self.dist.is_main)
         while self.step < self.cfg.steps:
-            batch = shard(self.sample(), self.dist)  # every rank draws the global batch, trains on its slice
-            with torch.autocast(device_type="cpu", dtype=torch.bfloat16, enabled=self.cfg.bf16):
+            batch = _to_device(shard(self.sample(), self.dist), self.device)  # every rank draws the global batch, trains on its slice
+            with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16):
                 terms = forward(batch)
             self.optimizer.zero_grad(set_to_none=True)
             terms["loss"].backward()

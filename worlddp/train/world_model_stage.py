@@ -24,7 +24,7 @@ from worlddp.modules.dynamics import (
     contact_loss,
 )
 from worlddp.modules.oce import SLOTS
-from worlddp.train.trainer import TrainConfig, Trainer, make_logger
+from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_device
 
 VAL_BATCHES = 4  # fixed validation windows / frames: VAL_BATCHES x batch_size
 
@@ -59,6 +59,7 @@ def open_loop_errors(model: WorldModel, windows: list, horizons: tuple[int, ...]
     copying that frame (``error_ratio_h`` < 1: better than standing still), summed over ``windows``."""
     model_err, copy_err = dict.fromkeys(horizons, 0.0), dict.fromkeys(horizons, 0.0)
     for window in windows:
+        window = window.to(model_device(model))
         slots = window[SLOTS]
         latents, gaps = window_moves(model, window)
         rolled = model.dynamics.rollout(slots[:, :1], latents[:, : max(horizons)], gaps[:, : max(horizons)])
@@ -173,7 +174,8 @@ def auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
 
 
 def contact_aurocs(head: ContactHead, inputs, frames: list, objects: tuple[str, ...]) -> dict:
-    logits = torch.cat([head(inputs(f[SLOTS])) for f in frames])
+    device = model_device(head)
+    logits = torch.cat([head(inputs(f[SLOTS].to(device))).cpu() for f in frames])
     labels = torch.cat([f[keys.CONTACT] for f in frames])
     return {f"auroc_{name}": auroc(logits[:, i], labels[:, i]) for i, name in enumerate(objects)}
 
