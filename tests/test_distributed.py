@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 import torch
 
 from .conftest import ROOT, run_script
@@ -80,3 +81,25 @@ def test_bf16_autocast_trains_and_compile_flags_keep_models_picklable(tiny_runs,
     step = _DynamicsStep(CDiT(CDiTConfig(depth=1, heads=2)), 30.0, compile=True)
     for model in (policy, step):
         assert pickle.loads(pickle.dumps(model)) is not None  # compiled lazily, in the process that runs it
+
+
+def test_a_missing_gpu_is_refused_with_the_fix_and_bf16_planning_keeps_float32_states():
+    from worlddp.modules.dynamics import CDiT, CDiTConfig
+    from worlddp.planning.latent_env import _DynamicsStep
+    from worlddp.train.distributed import DistributedContext, training_device
+
+    with pytest.raises(ValueError, match="not one of cpu, cuda"):
+        training_device("gpu", DistributedContext())
+    if not torch.cuda.is_available():
+        with pytest.raises(RuntimeError, match="train.device=cpu"):
+            training_device("cuda", DistributedContext())
+    torch.manual_seed(0)
+    cdit = CDiT(CDiTConfig(depth=1, heads=2))
+    for p in cdit.parameters():  # off the adaLN-zero start, where a step is the identity
+        p.data.normal_(0.0, 0.2)
+    history, action = torch.randn(6, 1, cdit.cfg.num_slots, cdit.cfg.slot_dim), torch.randn(6, cdit.cfg.latent_dim)
+    full = _DynamicsStep(cdit, 30.0)(history, action)
+    half = _DynamicsStep(cdit, 30.0, bf16=True)(history, action)
+    assert half.dtype == torch.float32
+    assert not torch.equal(half, full), "the step ran in bfloat16"
+    assert (half - full).abs().max() < 0.05 * full.abs().max()

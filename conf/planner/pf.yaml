@@ -18,3 +18,4 @@ keep_means: true     # the particles are candidates of the next step too (pseudo
 seeds: true          # keypoint seeds through the action encoder (false: zero means)
 temperature: 1.0     # unused by the PF
 compile: false       # torch.compile the CDiT step (benchmarks/planning.py --compile)
+bf16: false          # bfloat16 autocast of the CDiT step (states and costs stay float32)

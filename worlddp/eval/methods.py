@@ -66,9 +66,9 @@ def _decoder(encoder):
 
     def decode(slots: torch.Tensor):
         with torch.no_grad():
-            logits, _ = decoder(slots.reshape(-1, *slots.shape[-2:]))
+            logits, _ = decoder(slots.reshape(-1, *slots.shape[-2:]).to(decoder.position.device))
         grid = int(logits.shape[-1] ** 0.5)
-        return logits.argmax(1).reshape(-1, grid, grid).numpy().astype("uint8")
+        return logits.argmax(1).reshape(-1, grid, grid).cpu().numpy().astype("uint8")
 
     return decode
 
@@ -174,7 +174,10 @@ def _mpc_planner_config(cfg: DictConfig) -> PlannerConfig:
     if m.get("planner") is None:
         base = OmegaConf.to_container(cfg.planner, resolve=True)
         return PlannerConfig.from_config(base | ({"gap": m.chunk} if m.chunk else {}))
-    return PlannerConfig.from_config(OmegaConf.to_container(m.planner, resolve=True) | {"planning_horizon": m.horizon, "gap": m.chunk, "seeds": False})
+    accelerator = {"compile": cfg.planner.compile, "bf16": cfg.planner.bf16}  # the planner group's flags
+    return PlannerConfig.from_config(
+        OmegaConf.to_container(m.planner, resolve=True) | {"planning_horizon": m.horizon, "gap": m.chunk, "seeds": False} | accelerator
+    )
 
 
 def mpc_method(cfg: DictConfig) -> Method:

@@ -40,6 +40,7 @@ class PlannerConfig:
     seeds: bool = True  # PF: keypoint seeds through the action encoder (else zero means)
     temperature: float = 1.0  # MPPI
     compile: bool = False  # torch.compile the CDiT step of the latent env
+    bf16: bool = False  # bfloat16 autocast of the CDiT step
 
     def __post_init__(self):
         if self.name not in PLANNERS:
@@ -66,7 +67,7 @@ def make_latent_env(
     cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan)
     return LatentEnv(
         dynamics, num_objects, cost, history=cfg.history, gap=cfg.gap, latent_dim=dynamics.cfg.latent_dim,
-        action_encoder=raw_actions, object_tokens=object_tokens, compile=cfg.compile,
+        action_encoder=raw_actions, object_tokens=object_tokens, compile=cfg.compile, bf16=cfg.bf16,
     )
 
 

@@ -36,11 +36,12 @@ STATIC = (GOAL, TARGET_MASK, CONTACT_REF)
 class _DynamicsStep(nn.Module):
     """history (..., H, N, d), latent action (..., A) -> history shifted by one predicted frame. With
     ``compile``, the CDiT step goes through ``torch.compile`` (compiled in the process that first calls
-    it, so the env still pickles to collector workers)."""
+    it, so the env still pickles to collector workers); with ``bf16``, under bfloat16 autocast (the
+    history it returns stays in the input's dtype)."""
 
-    def __init__(self, dynamics: CDiT, gap: float, compile: bool = False):
+    def __init__(self, dynamics: CDiT, gap: float, compile: bool = False, bf16: bool = False):
         super().__init__()
-        self.dynamics, self.gap, self.compile = dynamics, gap, compile
+        self.dynamics, self.gap, self.compile, self.bf16 = dynamics, gap, compile, bf16
         self._compiled = None
 
     def __getstate__(self):
@@ -56,8 +57,9 @@ class _DynamicsStep(nn.Module):
     def forward(self, history: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         flat = history.reshape(-1, *history.shape[-3:])  # (B, H, N, d) for any leading batch
         gaps = torch.full((flat.shape[0], 1), self.gap, device=history.device)
-        nxt = self._rollout()(flat, action.reshape(-1, 1, action.shape[-1]), gaps)  # (B, 1, N, d)
-        return torch.cat([flat[:, 1:], nxt], dim=1).reshape(history.shape)
+        with torch.autocast(history.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            nxt = self._rollout()(flat, action.reshape(-1, 1, action.shape[-1]), gaps)  # (B, 1, N, d)
+        return torch.cat([flat[:, 1:], nxt.to(history.dtype)], dim=1).reshape(history.shape)
 
 
 class _EncodeChunk(nn.Module):
@@ -115,6 +117,8 @@ class LatentEnv(ModelBasedEnvBase):
         object_tokens: the states are robot, background and object slots (False: patch tokens or one
             global embedding, whose cost targets every token).
         compile: run the CDiT step through ``torch.compile``.
+        bf16: run the CDiT step under bfloat16 autocast.
+        device: where the env's specs live (default: the CDiT's device).
     """
 
     def __init__(
@@ -128,7 +132,8 @@ class LatentEnv(ModelBasedEnvBase):
         action_encoder: ActionEncoder | None = None,
         object_tokens: bool = True,
         compile: bool = False,
-        device="cpu",
+        bf16: bool = False,
+        device=None,
     ):
         if not 1 <= history <= dynamics.cfg.max_context:
             raise ValueError(f"history={history} must be in 1..{dynamics.cfg.max_context} (the CDiT's context)")
@@ -139,10 +144,12 @@ class LatentEnv(ModelBasedEnvBase):
         if action_encoder is not None:
             steps.append(TensorDictModule(_EncodeChunk(action_encoder, int(gap)), in_keys=["action"], out_keys=[_LATENT]))
             latent = _LATENT
-        steps.append(TensorDictModule(_DynamicsStep(dynamics, float(gap), compile), in_keys=[HISTORY, latent], out_keys=[HISTORY]))
+        steps.append(TensorDictModule(_DynamicsStep(dynamics, float(gap), compile, bf16), in_keys=[HISTORY, latent], out_keys=[HISTORY]))
         if cost.uses_contact:
             steps.append(TensorDictModule(_ContactUpdate(cost), in_keys=[HISTORY, CONTACT_MAX], out_keys=[CONTACT_MAX]))
         steps += [_cost_module(cost, COST), TensorDictModule(_Difference(), in_keys=[_PREV_COST, COST], out_keys=["reward"])]
+        if device is None:
+            device = next((p.device for p in dynamics.parameters()), torch.device("cpu"))
         super().__init__(TensorDictSequential(*steps), device=device, batch_size=torch.Size([]))
         self.cost = cost
         n, d = dynamics.cfg.num_slots, dynamics.cfg.slot_dim
@@ -194,4 +201,5 @@ def planning_start(slots: torch.Tensor, goal: torch.Tensor, target_mask: torch.T
             CONTACT_REF: contact_ref.float(),
         },
         batch_size=batch,
+        device=slots.device,
     )

@@ -151,7 +151,7 @@ class ParticleFilterPlanner(SamplingPlanner):
                     f"A={self.action_spec.shape[-1]})"
                 )
             return seeds
-        return torch.zeros(*tensordict.batch_size, 1, self.planning_horizon, *self.action_spec.shape, device=tensordict.device)
+        return torch.zeros(*tensordict.batch_size, 1, self.planning_horizon, *self.action_spec.shape, device=self.env.device)
 
     def search(self, tensordict):
         means = self.initial_means(tensordict)  # (*B, M', T, A)
@@ -177,7 +177,7 @@ class CEMPlanner(SamplingPlanner):
 
     def search(self, tensordict):
         shape = (*tensordict.batch_size, 1, self.planning_horizon, *self.action_spec.shape)
-        mean = torch.zeros(shape, device=tensordict.device)
+        mean = torch.zeros(shape, device=self.env.device)
         std = torch.ones_like(mean)
         for _ in range(self.optim_steps):
             candidates = mean + std * torch.randn(*shape[:-3], self.num_candidates, *shape[-2:], device=mean.device)

@@ -9,6 +9,8 @@ the env's ``InitTracker``) and whenever ``replan_every`` actions of the last one
 
 from __future__ import annotations
 
+import time
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -18,6 +20,13 @@ from torchrl.envs import TensorDictPrimer
 from worlddp.envs import keys
 from worlddp.modules.diffusion import DiffusionPolicy, policy_context
 from worlddp.policy.encoder import SlotEncoder
+
+
+def synced_clock(device: torch.device) -> float:
+    """``time.perf_counter()`` once the work queued on ``device`` is done (CUDA kernels run asynchronously)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter()
 
 
 def flat_reader(tensordict: TensorDictBase):

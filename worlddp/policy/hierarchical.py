@@ -12,8 +12,6 @@ source is swappable: ``GeneratedSubgoals`` (a diffusion model proposing one subg
 
 from __future__ import annotations
 
-import time
-
 import torch
 import torch.nn as nn
 from tensordict import TensorDictBase
@@ -36,6 +34,7 @@ from worlddp.policy.executor import (
     STEP,
     ChunkExecutor,
     flat_reader,
+    synced_clock,
     write_flat,
 )
 
@@ -139,16 +138,16 @@ class SubgoalScheduler(TensorDictModuleBase):
         if init.any():
             goal[init] = self.encoder(flat(keys.GOAL_PIXELS)[init])
             index[init], count[init], stage[init] = self.horizon, 0, 0
-        seconds = torch.zeros(len(init), 1)
+        seconds = torch.zeros(len(init), 1, device=goal.device)
         need = index.squeeze(-1) >= self.horizon
         if need.any():
             rows = need.nonzero().squeeze(-1)
-            began = time.perf_counter()
+            began = synced_clock(goal.device)
             slots = self.encoder(flat(keys.PIXELS)[rows])
             planned[rows], target[rows] = self.source(slots, goal[rows], stage[rows].squeeze(-1), flat(keys.EE_POS)[rows], flat(keys.EE_VEL)[rows])
-            seconds[rows] = time.perf_counter() - began
+            seconds[rows] = synced_clock(goal.device) - began
             index[rows], count[rows], stage[rows] = 0, 0, stage[rows] + 1
-        current = planned[torch.arange(len(index)), index.squeeze(-1)]  # (B, N, d)
+        current = planned[torch.arange(len(index), device=index.device), index.squeeze(-1)]  # (B, N, d)
         dp_step = torch.where(count == 0, torch.full_like(count, NEVER), flat(STEP))  # a new subgoal: a new chunk
         count = count + 1
         advance = count >= self.steps_per_subgoal

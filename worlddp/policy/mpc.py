@@ -11,8 +11,6 @@ the episode ends). State lives in the tensordict (``primer()``).
 
 from __future__ import annotations
 
-import time
-
 import torch
 import torch.nn as nn
 from tensordict import TensorDictBase
@@ -30,7 +28,7 @@ from worlddp.planning import (
     select_targets,
 )
 from worlddp.planning.seeds import KeypointSeeds
-from worlddp.policy.executor import IS_INIT, flat_reader, write_flat
+from worlddp.policy.executor import IS_INIT, flat_reader, synced_clock, write_flat
 from worlddp.policy.hierarchical import PLAN_SECONDS
 
 ACTIONS = ("mpc", "actions")  # (horizon * chunk, 5): the raw actions of the current plan
@@ -100,19 +98,19 @@ class RecedingChunkMPC(TensorDictModuleBase):
         if init.any():
             goal[init] = self.encoder(flat(keys.GOAL_PIXELS)[init])
             step[init], limit[init], chunks[init] = 0, 0, 0
-        seconds = torch.zeros(len(init), 1)
+        seconds = torch.zeros(len(init), 1, device=goal.device)
         left = torch.full_like(chunks, self.horizon) if self.budget is None else self.budget - chunks
         for i in ((step >= limit) & (left > 0)).squeeze(-1).nonzero().squeeze(-1).tolist():
             horizon = min(self.horizon, int(left[i]))
-            began = time.perf_counter()
+            began = synced_clock(goal.device)
             plan = self._plan(flat(keys.PIXELS)[i], goal[i], flat(keys.EE_POS)[i], horizon)
-            seconds[i] = time.perf_counter() - began
+            seconds[i] = synced_clock(goal.device) - began
             actions[i] = 0.0
             actions[i, : len(plan)] = plan
             played = min(self.execute, horizon)
             step[i], limit[i], chunks[i] = 0, played * self.chunk, chunks[i] + played
         index = step.clamp(max=actions.shape[1] - 1)[..., None].expand(-1, 1, ACTION_DIM)
-        action = torch.where(step < limit, actions.gather(1, index).squeeze(1), torch.zeros(len(step), ACTION_DIM))  # hold when spent
+        action = torch.where(step < limit, actions.gather(1, index).squeeze(1), torch.zeros(len(step), ACTION_DIM, device=actions.device))  # hold when spent
         write_flat(tensordict, {"action": action, ACTIONS: actions, STEP: step + 1, LIMIT: limit, CHUNKS: chunks, GOAL: goal,
                                 PLAN_SECONDS: seconds})
         return tensordict
