@@ -5,3 +5,4 @@ defaults:
 data: ???
 rendition: 64px-fast
 batch_size: 200
+device: cpu         # where the backbone runs (cuda for DINOv2 at scale)

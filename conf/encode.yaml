@@ -10,3 +10,4 @@ run: null         # states=slots: the hydra run directory of a finished `recipes
 rendition: 64px-fast  # states=patches: the rendition whose feature cache is pooled (recipes/cache_features.py)
 pool: 4           # states=patches: average pool x pool blocks of the patch grid (1 = every patch, as DINO-WM)
 batch_size: 256
+device: cpu       # states=slots: where the OCE runs (cuda at scale)

@@ -16,7 +16,7 @@ from worlddp.modules.backbones import make_backbone
 @hydra.main(config_path="../conf", config_name="cache_features", version_base="1.3")
 def main(cfg: DictConfig):
     backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
-    directory = cache_features(cfg.data, cfg.rendition, backbone, batch_size=cfg.batch_size)
+    directory = cache_features(cfg.data, cfg.rendition, backbone, batch_size=cfg.batch_size, device=cfg.device)
     print(f"features cached in {directory}")
     return directory
 

@@ -23,7 +23,7 @@ def main(cfg: DictConfig):
     if cfg.states == "slots":
         if cfg.run is None:
             raise ValueError("states=slots needs run=OCE_RUN (a finished recipes/train.py stage=oce run)")
-        directory = encode_slots(cfg.data, cfg.run, batch_size=cfg.batch_size)
+        directory = encode_slots(cfg.data, cfg.run, batch_size=cfg.batch_size, device=cfg.device)
     elif cfg.states == "patches":
         backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
         directory = encode_patch_states(cfg.data, cfg.rendition, backbone, cfg.pool, cfg.backbone.weights)

@@ -42,10 +42,12 @@ def load_oce_run(run: str | Path):
     return cfg, model, built["backbone"], checksum
 
 
-def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progress: bool = True) -> Path:
-    """Write the slots of every stored frame of ``root`` with the OCE of ``run``; returns the cache dir."""
+def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progress: bool = True, device: str = "cpu") -> Path:
+    """Write the slots of every stored frame of ``root`` with the OCE of ``run`` (on ``device``); returns
+    the cache dir."""
     root, run = Path(root), Path(run)
     cfg, model, backbone, checksum = load_oce_run(run)
+    model.to(device)
     data = PlayData(root, rendition=cfg.rendition)
     features = open_features(root, data.rendition_name, backbone)
     identity = {"run": str(run.resolve()), "checkpoint": checksum, "features": cache_name(cache_identity(data.rendition_name, backbone))}
@@ -58,7 +60,7 @@ def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progr
     for slot in tqdm(cache.pending(len(data.episode_ids)), desc=f"encode {directory.name}", unit="ep", disable=not progress):
         rows = features[FEATURES][slot * length : (slot + 1) * length]
         with torch.no_grad():
-            out = torch.cat([model(rows[i : i + batch_size])[0] for i in range(0, length, batch_size)])
+            out = torch.cat([model(rows[i : i + batch_size].to(device))[0].cpu() for i in range(0, length, batch_size)])
         cache.commit(slot, TensorDict({SLOTS: out}, batch_size=[length]))
     return directory
 
