@@ -3,11 +3,13 @@ the paper's per-particle loop (Algorithm 1 as written), on one world model (pape
 weights: the time does not depend on them) with the contact term in the cost.
 
     python benchmarks/planning.py [--task cube-single] [--optim-steps 3] [--threads 1] [--full] [--compile]
+                                  [--bf16] [--device cuda]
 
 Prints seconds per plan (median of ``repeats``; the loop runs once) and the ratios PF / CEM and
 loop / PF. ``--full`` also times one plan of the PF at the paper's settings for cube-single and
 cube-triple (T=3, Q=600, M=10, L=20 and L=10). ``--compile`` also times the PF with the CDiT step
-under ``torch.compile`` (``planner.compile=true``), its first (compiling) call apart.
+under ``torch.compile`` (``planner.compile=true``), its first (compiling) call apart; ``--bf16`` the
+PF with the CDiT step under bfloat16 autocast (``planner.bf16=true``). ``--device`` runs it all there.
 """
 
 from __future__ import annotations
@@ -33,19 +35,19 @@ PAPER = {"cube-single": dict(sigma=1.0, optim_steps=20, lambda_plan=0.1), "cube-
 GAP = 30.0
 
 
-def world(task: str, lambda_plan: float, compile: bool = False) -> tuple[LatentEnv, CDiT, ObjectCentricCost]:
+def world(task: str, lambda_plan: float, device: str, compile: bool = False, bf16: bool = False) -> tuple[LatentEnv, CDiT, ObjectCentricCost]:
     torch.manual_seed(0)
     n, d = SLOTS[task]
     objects = len(get_task(task).objects)
-    dynamics = CDiT(CDiTConfig(num_slots=n, slot_dim=d)).eval()
-    head = ContactHead(ContactHeadConfig(num_objects=objects), in_dim=n * d)
+    dynamics = CDiT(CDiTConfig(num_slots=n, slot_dim=d)).eval().to(device)
+    head = ContactHead(ContactHeadConfig(num_objects=objects), in_dim=n * d).to(device)
     cost = ObjectCentricCost(head, lambda s: s.flatten(-2), lambda_plan)
-    return LatentEnv(dynamics, objects, cost, gap=GAP, compile=compile), dynamics, cost
+    return LatentEnv(dynamics, objects, cost, gap=GAP, compile=compile, bf16=bf16), dynamics, cost
 
 
-def start_of(task: str):
+def start_of(task: str, device: str):
     n, d = SLOTS[task]
-    slots, goal = torch.randn(1, 1, n, d), torch.randn(1, n, d)
+    slots, goal = torch.randn(1, 1, n, d, device=device), torch.randn(1, n, d, device=device)
     return planning_start(slots, goal, *select_targets(slots[:, -1], goal, "all"))
 
 
@@ -53,10 +55,12 @@ def per_particle_loop(dynamics: CDiT, cost: ObjectCentricCost, start, horizon: i
     """Algorithm 1 of the paper: each particle rolled out and scored on its own."""
     history, goal = start["slot_history"], start["goal_slots"]
     mask, ref = start["target_mask"], start["contact_ref"]
-    means = torch.zeros(1, horizon, dynamics.cfg.latent_dim)
-    gaps = torch.full((1, horizon), GAP)
+    device = history.device
+    means = torch.zeros(1, horizon, dynamics.cfg.latent_dim, device=device)
+    gaps = torch.full((1, horizon), GAP, device=device)
     for _ in range(steps):
-        particles = means[torch.arange(candidates) % len(means)] + sigma * torch.randn(candidates, horizon, dynamics.cfg.latent_dim)
+        noise = torch.randn(candidates, horizon, dynamics.cfg.latent_dim, device=device)
+        particles = means[torch.arange(candidates, device=device) % len(means)] + sigma * noise
         costs = []
         for particle in particles:
             states = dynamics.rollout(history, particle[None], gaps)  # (1, T, N, d)
@@ -77,11 +81,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--full", action="store_true", help="also time full plans at the paper's settings")
     parser.add_argument("--compile", action="store_true", help="also time the PF with torch.compile of the CDiT step")
+    parser.add_argument("--bf16", action="store_true", help="also time the PF with the CDiT step under bfloat16 autocast")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     budget = dict(planning_horizon=args.horizon, optim_steps=args.optim_steps, num_candidates=args.candidates, top_k=args.top_k)
-    env, dynamics, cost = world(args.task, PAPER[args.task]["lambda_plan"])
-    start = start_of(args.task)
+    device = args.device
+    env, dynamics, cost = world(args.task, PAPER[args.task]["lambda_plan"], device)
+    start = start_of(args.task, device)
     pf = ParticleFilterPlanner(env, sigma=PAPER[args.task]["sigma"], **budget)
     cem = TorchRLCEM(env, **budget)
     with torch.inference_mode():
@@ -94,14 +101,23 @@ def main() -> None:
             ),
         }
     rollouts = args.candidates * args.optim_steps
-    print(f"{args.task}: T={args.horizon}, Q={args.candidates}, M={args.top_k}, L={args.optim_steps} ({rollouts} rollouts), {args.threads} thread(s)")
+    where = torch.cuda.get_device_name(device) if torch.device(device).type == "cuda" else f"cpu, {args.threads} thread(s)"
+    print(f"{args.task}: T={args.horizon}, Q={args.candidates}, M={args.top_k}, L={args.optim_steps} ({rollouts} rollouts), {where}")
     print("| planner | s per plan |")
     print("|---|---|")
     for name, value in times.items():
         print(f"| {name} | {value:.2f} |")
     print(f"pf / torchrl_cem: {times['pf'] / times['torchrl_cem']:.2f}x   per_particle_loop / pf: {times['per_particle_loop'] / times['pf']:.1f}x")
+    if args.bf16:
+        half_env, _, _ = world(args.task, PAPER[args.task]["lambda_plan"], device, bf16=True)
+        half = ParticleFilterPlanner(half_env, sigma=PAPER[args.task]["sigma"], **budget)
+        with torch.inference_mode():
+            half(start.clone())  # warm-up
+            seconds = median_seconds(lambda: half(start.clone()), args.repeats)
+        print(f"| pf, bf16 CDiT step | {seconds:.2f} |")
+        print(f"pf bf16 / pf float32: {seconds / times['pf']:.2f}x")
     if args.compile:
-        compiled_env, _, _ = world(args.task, PAPER[args.task]["lambda_plan"], compile=True)
+        compiled_env, _, _ = world(args.task, PAPER[args.task]["lambda_plan"], device, compile=True)
         compiled = ParticleFilterPlanner(compiled_env, sigma=PAPER[args.task]["sigma"], **budget)
         with torch.inference_mode():
             first = median_seconds(lambda: compiled(start.clone()), 1)  # compiles
@@ -111,9 +127,9 @@ def main() -> None:
     if args.full:
         print("full plans at the paper's settings (T=3, Q=600, M=10):")
         for task, paper in PAPER.items():
-            env, _, _ = world(task, paper["lambda_plan"])
+            env, _, _ = world(task, paper["lambda_plan"], device)
             planner = ParticleFilterPlanner(env, 3, paper["optim_steps"], 600, 10, sigma=paper["sigma"])
-            start = start_of(task)
+            start = start_of(task, device)
             with torch.inference_mode():
                 print(f"| {task} | L={paper['optim_steps']} | {median_seconds(lambda: planner(start.clone()), 1):.1f} s |")
 
