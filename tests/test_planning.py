@@ -207,12 +207,12 @@ def test_plan_recipe_swaps_the_planner_by_config(tiny_runs, tmp_path):
 
     from .conftest import run_script
 
+    result = run_script(  # one Hydra multirun over the three planners
+        "recipes/plan.py", "-m", f"dynamics_run={tiny_runs.dynamics}", f"contact_run={tiny_runs.contact}", "planner=pf,cem,mppi",
+        "planner.num_candidates=16", "planner.optim_steps=2", "offset=6", f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${planner.name}",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
     for name in ("pf", "cem", "mppi"):
-        result = run_script(
-            "recipes/plan.py", f"dynamics_run={tiny_runs.dynamics}", f"contact_run={tiny_runs.contact}", f"planner={name}",
-            "planner.num_candidates=16", "planner.optim_steps=2", "offset=6", f"hydra.run.dir={tmp_path / name}",
-        )
-        assert result.returncode == 0, result.stderr[-3000:]
         metrics = json.loads((tmp_path / name / "plan.json").read_text())
         assert metrics["planner"] == name and metrics["num_candidates"] == 16 and metrics["planning_horizon"] == 3
         assert metrics["plan_seconds"] > 0 and metrics["plan_cost"] == metrics["plan_cost"]  # timed, not nan
