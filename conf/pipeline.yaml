@@ -7,3 +7,4 @@ defaults:
 
 dry_run: false        # build every model at full size, print parameter counts and planned steps, check, exit
 python: null          # the interpreter for the stages (null: this one)
+device: cpu           # cpu | cuda: where the stages' models run (training, features, encoding, evaluation)

@@ -26,7 +26,7 @@ def main(cfg: DictConfig) -> None:
         dry_run(cfg.experiment)
         return
     root = Path(HydraConfig.get().runtime.output_dir)
-    run_pipeline(cfg.experiment, root, python=cfg.python)
+    run_pipeline(cfg.experiment, root, python=cfg.python, device=cfg.device)
     print(f"report: {write_pipeline_report(root, cfg.experiment.name)}")
 
 

@@ -8,7 +8,8 @@ HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows (``conf/row/``)
 (its own overrides and those of every stage before it) and its wall time. A stage whose ``stage.json``
 has the same hash is skipped; an interrupted one is run again with the same arguments (the recipes
 resume: collection and renders by episode, training from ``last.pt``); one made with other settings is
-refused, so nothing already written is lost.
+refused, so nothing already written is lost. ``device`` (where the models run) is not a setting: a
+pipeline begun on one device can be finished on another.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 STAGE_CARD = "stage.json"
 SLOTS_PLACEHOLDER = "{slots}"  # the OCE's slot cache, known once the encode stage ran
 PATCHES_PLACEHOLDER = "{patches}"  # the patch-state cache, likewise
+DEVICE_KEYS = {"train.py": "train.device", "cache_features.py": "device", "encode.py": "device", "evaluate.py": "device"}
 TRAINING = ("oce", "dynamics", "contact", "policy", "dynamics-patches", "contact-patches", "policy-patches", "policy100", "subgoals", "lewm")
 
 
@@ -115,8 +117,9 @@ def _digest(previous: str, stage: Stage, command: list[str]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=print) -> list[dict]:
-    """Run (or skip) every stage; returns one record per stage with its status and seconds."""
+def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=print, device: str = "cpu") -> list[dict]:
+    """Run (or skip) every stage, the models on ``device``; returns one record per stage with its status
+    and seconds."""
     python = python or sys.executable
     root.mkdir(parents=True, exist_ok=True)
     stages = plan_stages(exp, root)
@@ -138,6 +141,8 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
             continue
         if stage.name in TRAINING and (run_dir / CHECKPOINT).exists():
             command.insert(-1, "resume=true")  # an interrupted run continues from its checkpoint
+        if device != "cpu" and stage.recipe in DEVICE_KEYS:
+            command.insert(-1, f"{DEVICE_KEYS[stage.recipe]}={device}")
         log(f"[{k}/{len(stages)}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
         start = time.perf_counter()
         result = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
