@@ -108,7 +108,8 @@ class ChunkDenoiser(nn.Module):
         memory = torch.stack([step_embedding(t, self.cfg.hidden), self.context_in(context)], dim=1)  # (B, 2, h)
         memory = self.memory_mlp(memory + self.memory_position)
         x = self.action_in(noisy) + self.action_position[:, : noisy.shape[1]]
-        x = self.decoder(x, memory, tgt_mask=self.causal_mask[: x.shape[1], : x.shape[1]])
+        mask = self.causal_mask[: x.shape[1], : x.shape[1]]
+        x = self.decoder(x, memory, tgt_mask=mask, tgt_is_causal=self.cfg.causal)  # stated: torch would test the mask on the host
         return self.out(self.norm(x))
 
 
