@@ -55,8 +55,8 @@ def make_collector(
 ):
     """A synchronous collector of ``len(env_fns)`` workers, each yielding ``frames_per_worker`` frames per
     batch for ``rounds`` batches. ``policy_device``: where the policy runs (the envs and the batches stay
-    on the CPU; the collector moves the data both ways). ``collector_kwargs`` go to each worker's collector, ``options``
-    to the backend's collector class."""
+    on the CPU; the collector moves the data both ways). ``collector_kwargs`` go to each worker's
+    collector, ``options`` to the backend's collector class."""
     if backend not in BACKENDS:
         raise ValueError(f"backend={backend!r} is not one of {', '.join(BACKENDS)}")
     workers = len(env_fns)

@@ -200,4 +200,6 @@ def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
 
     logger = make_logger(cfg.logger.backend, out_dir, "contact", cfg.logger.mode)
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
+    if isinstance(inputs, nn.Module):  # the frozen OCE decoder: beside the head
+        inputs.to(trainer.device)
     return finish_run(trainer, cfg, out_dir, "contact", {"task": data.task, "slots": cfg.slots, "val_frames": VAL_BATCHES * cfg.batch_size})
