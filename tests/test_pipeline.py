@@ -60,3 +60,24 @@ def test_an_inconsistent_override_fails_naming_both_values(tmp_path):
     )
     assert result.returncode != 0
     assert "oce.num_slots=4 but the task has 3 entities" in result.stderr
+
+
+def test_the_device_goes_to_the_model_stages_and_not_into_their_settings(tmp_path):
+    from worlddp.pipeline import run_pipeline
+    from worlddp.pipeline_dry_run import composed
+
+    calls = tmp_path / "calls.txt"
+    recorder = tmp_path / "python"  # stands in for the interpreter: records each stage's command, runs nothing
+    recorder.write_text(f'#!/bin/sh\necho "$@" >> {calls}\n')
+    recorder.chmod(0o755)
+    experiment = composed("pipeline", ["experiment=micro"]).experiment
+    run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None, device="cuda")
+    commands = {line.split()[0].rsplit("/", 1)[-1] + " " + line.split()[1]: line for line in calls.read_text().splitlines()}
+    assert "train.device=cuda" in commands["train.py stage=oce"] and "train.device=cuda" in commands["train.py stage=policy"]
+    assert "device=cuda" in commands["cache_features.py data=" + str(tmp_path / "run" / "data")]
+    evaluations = [c for c in calls.read_text().splitlines() if "evaluate.py" in c]
+    assert evaluations and all(" device=cuda" in c for c in evaluations)
+    assert not any("device=" in c for c in calls.read_text().splitlines() if "collect.py" in c or "render.py" in c)
+    records = run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None)  # now on the CPU
+    assert {r["status"] for r in records} == {"skipped"}, "a pipeline begun on a GPU continues on the CPU"
+    assert len(calls.read_text().splitlines()) == len(records), "and runs nothing again"
