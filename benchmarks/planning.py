@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 
 import torch
-from timing import median_seconds
+from timing import device_label, median_seconds
 from torchrl.modules import CEMPlanner as TorchRLCEM
 
 from worlddp.envs import get_task
@@ -70,6 +70,16 @@ def per_particle_loop(dynamics: CDiT, cost: ObjectCentricCost, start, horizon: i
     return means[0]
 
 
+def pf_variant(task: str, device: str, start, budget: dict, repeats: int, **flags) -> tuple[float, float]:
+    """(first call s, median s per plan after it) of the PF on a latent env built with ``flags``
+    (``compile`` / ``bf16``); the first call warms up, or compiles."""
+    env, _, _ = world(task, PAPER[task]["lambda_plan"], device, **flags)
+    planner = ParticleFilterPlanner(env, sigma=PAPER[task]["sigma"], **budget)
+    with torch.inference_mode():
+        first = median_seconds(lambda: planner(start.clone()), 1)
+        return first, median_seconds(lambda: planner(start.clone()), repeats)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="cube-single", choices=sorted(SLOTS))
@@ -101,7 +111,7 @@ def main() -> None:
             ),
         }
     rollouts = args.candidates * args.optim_steps
-    where = torch.cuda.get_device_name(device) if torch.device(device).type == "cuda" else f"cpu, {args.threads} thread(s)"
+    where = device_label(device, args.threads)
     print(f"{args.task}: T={args.horizon}, Q={args.candidates}, M={args.top_k}, L={args.optim_steps} ({rollouts} rollouts), {where}")
     print("| planner | s per plan |")
     print("|---|---|")
@@ -109,19 +119,11 @@ def main() -> None:
         print(f"| {name} | {value:.2f} |")
     print(f"pf / torchrl_cem: {times['pf'] / times['torchrl_cem']:.2f}x   per_particle_loop / pf: {times['per_particle_loop'] / times['pf']:.1f}x")
     if args.bf16:
-        half_env, _, _ = world(args.task, PAPER[args.task]["lambda_plan"], device, bf16=True)
-        half = ParticleFilterPlanner(half_env, sigma=PAPER[args.task]["sigma"], **budget)
-        with torch.inference_mode():
-            half(start.clone())  # warm-up
-            seconds = median_seconds(lambda: half(start.clone()), args.repeats)
+        _, seconds = pf_variant(args.task, device, start, budget, args.repeats, bf16=True)
         print(f"| pf, bf16 CDiT step | {seconds:.2f} |")
         print(f"pf bf16 / pf float32: {seconds / times['pf']:.2f}x")
     if args.compile:
-        compiled_env, _, _ = world(args.task, PAPER[args.task]["lambda_plan"], device, compile=True)
-        compiled = ParticleFilterPlanner(compiled_env, sigma=PAPER[args.task]["sigma"], **budget)
-        with torch.inference_mode():
-            first = median_seconds(lambda: compiled(start.clone()), 1)  # compiles
-            seconds = median_seconds(lambda: compiled(start.clone()), args.repeats)
+        first, seconds = pf_variant(args.task, device, start, budget, args.repeats, compile=True)
         print(f"| pf, compiled CDiT step | {seconds:.2f} | (first call, compiling: {first:.1f} s)")
         print(f"pf compiled / pf eager: {seconds / times['pf']:.2f}x")
     if args.full:

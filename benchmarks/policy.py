@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 
 import torch
-from timing import median_seconds
+from timing import device_label, median_seconds
 
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 
@@ -38,8 +38,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     device = args.device
     extra = " DDIM-10 compiled ms | compiled / eager |" if args.compile else ""
-    where = torch.cuda.get_device_name(device) if torch.device(device).type == "cuda" else f"cpu, {args.threads} thread(s)"
-    print(f"| task | slots x dim | DDIM-10 ms / chunk | 100 steps ms / chunk | ratio |{extra}   ({where}, batch 1)")
+    print(f"| task | slots x dim | DDIM-10 ms / chunk | 100 steps ms / chunk | ratio |{extra}   ({device_label(device, args.threads)}, batch 1)")
     print("|---|---|---|---|---|" + ("---|---|" if args.compile else ""))
     for task, (n, d) in SLOTS.items():
         fast, slow = ms_per_chunk(n, d, 10, args.repeats, device), ms_per_chunk(n, d, 100, max(1, args.repeats // 2), device)

@@ -8,6 +8,11 @@ import time
 import torch
 
 
+def device_label(device: str, threads: int) -> str:
+    """The card's name for a CUDA device, else the CPU with its torch threads (for the printed headers)."""
+    return torch.cuda.get_device_name(device) if torch.device(device).type == "cuda" else f"cpu, {threads} thread(s)"
+
+
 def median_seconds(fn, repeats: int) -> float:
     """Median wall time in seconds of ``repeats`` calls of ``fn()`` (warm up before calling this), each
     call's queued GPU work included."""

@@ -64,12 +64,13 @@ def encode_patch_states(root: str | Path, rendition: str, backbone, pool: int, w
     root = Path(root)
     data = PlayData(root)
     features = open_features(root, rendition, backbone)
-    source = {"kind": PATCHES, "pool": pool, "weights": weights, **cache_identity(rendition, backbone)}
+    identity = cache_identity(rendition, backbone)
+    source = {"kind": PATCHES, "pool": pool, "weights": weights, **identity}
     grid = int(round(features[FEATURES].shape[1] ** 0.5))
-    num_tokens = (grid // pool) ** 2 if grid % pool == 0 else 0
-    if num_tokens == 0:
+    if grid % pool:
         raise ValueError(f"pool={pool} does not divide the {grid} x {grid} patch grid of {rendition}: use a divisor of {grid}")
-    directory = root / SLOT_DIR / f"{PATCHES}{pool}-{cache_name(cache_identity(rendition, backbone))}"
+    num_tokens = (grid // pool) ** 2
+    directory = root / SLOT_DIR / f"{PATCHES}{pool}-{cache_name(identity)}"
     length = data.episode_len
     cache = DerivedColumns(
         directory, SLOT_CARD, source, data.card["collection"]["episodes"], length, num_slots=num_tokens, slot_dim=backbone.feature_dim,

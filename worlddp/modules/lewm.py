@@ -84,11 +84,6 @@ class LeWorldModel(nn.Module):
         tokens = self.vit(pixels.reshape(-1, *pixels.shape[-3:]))  # (B, P, D)
         return self.projector(tokens.mean(1)).reshape(*lead, 1, self.cfg.embed_dim)
 
-    def latents(self, chunks: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
-        """(B, K, L, 5) chunks with (B, K) lengths -> (B, K, latent_dim)."""
-        b, k = lengths.shape
-        return self.encoder(chunks.reshape(b * k, *chunks.shape[2:]), lengths.reshape(-1)).reshape(b, k, -1)
-
     def loss(self, pixels: torch.Tensor, latents: torch.Tensor, gaps: torch.Tensor) -> dict[str, torch.Tensor]:
         """Frames (B, n, 3, H, W) and the moves between them, latents (B, n - 1, A) and gaps (B, n - 1)."""
         emb = self.embed(pixels)  # (B, n, 1, D)

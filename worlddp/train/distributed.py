@@ -2,10 +2,10 @@
 
 ``torchrun --nproc_per_node=N recipes/train.py ...`` starts N copies of the recipe; ``init_distributed``
 joins them (gloo on CPU, NCCL with ``train.device=cuda``, each rank on GPU ``LOCAL_RANK``) and the
-``Trainer`` wraps its loss in ``DistributedDataParallel``. Every rank draws the same global batch from the replay buffer (the sampling
-generator is seeded alike and saved in the checkpoint) and trains on its contiguous slice of it, so N
-ranks see exactly the batches of one process with the same global ``batch_size`` and the averaged
-gradients equal the single-process gradient of the whole batch. Rank 0 alone logs, evaluates and writes
+``Trainer`` wraps its loss in ``DistributedDataParallel``. Every rank draws the same global batch from
+the replay buffer (the sampling generator is seeded alike and saved in the checkpoint) and trains on its
+contiguous slice of it, so N ranks see exactly the batches of one process with the same global
+``batch_size`` and the averaged gradients equal the single-process gradient of the whole batch. Rank 0 alone logs, evaluates and writes
 checkpoints; every rank reads the checkpoint on resume.
 """
 

@@ -36,20 +36,18 @@ class WorldModel(nn.Module):
         super().__init__()
         self.encoder, self.dynamics = encoder, dynamics
 
-    def latents(self, chunks: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
-        """(B, K, L, 5) chunks with (B, K) lengths -> (B, K, latent_dim)."""
-        b, k = lengths.shape
-        return self.encoder(chunks.reshape(b * k, *chunks.shape[2:]), lengths.reshape(-1)).reshape(b, k, -1)
-
     def window_predictions(self, window) -> tuple[torch.Tensor, torch.Tensor]:
         """(predictions of frames 1..n-1 from the frames before, the frames 1..n-1) of a (B, n) window."""
         latents, gaps = window_moves(self, window)
         return self.dynamics(window[SLOTS][:, :-1], latents, gaps), window[SLOTS][:, 1:]
 
 
-def window_moves(model: WorldModel, window) -> tuple[torch.Tensor, torch.Tensor]:
-    """Latent actions (B, n-1, A) and time gaps (B, n-1) of the moves between a window's frames."""
-    latents = model.latents(window[dk.ACTION_CHUNK][:, :-1], window[dk.CHUNK_LEN][:, :-1])
+def window_moves(model: nn.Module, window) -> tuple[torch.Tensor, torch.Tensor]:
+    """Latent actions (B, n-1, A) and time gaps (B, n-1) of the moves between a window's frames, from
+    ``model.encoder`` (the action encoder of a ``WorldModel`` or a ``LeWorldModel``)."""
+    chunks, lengths = window[dk.ACTION_CHUNK][:, :-1], window[dk.CHUNK_LEN][:, :-1]  # (B, K, L, 5), (B, K)
+    b, k = lengths.shape
+    latents = model.encoder(chunks.reshape(b * k, *chunks.shape[2:]), lengths.reshape(-1)).reshape(b, k, -1)
     steps = window[dk.STEP].squeeze(-1)
     return latents, (steps[:, 1:] - steps[:, :-1]).float()
 
