@@ -1,5 +1,7 @@
-# python recipes/make_suite.py task=cube-single [episodes=50 seed=1000 out=PATH]
+# python recipes/make_suite.py task=cube-single [suite=trajectory|layout episodes=50 seed=... out=PATH]
 task: cube-single
+suite: trajectory # trajectory: held-out oracle play, frame -> the state `offset` steps later | layout: random layouts
 episodes: 50      # the paper evaluates 50 held-out episodes per task
-seed: 1000        # worlddp.envs.DEFAULT_SUITE_SEED gives the default test suite
-out: null         # manifest path; null writes <run dir>/<task>.json
+seed: null        # layout: the generator's seed (null: 1000, the default test suite); trajectory: the start frames' (null: 0)
+offset: null      # trajectory: steps from start to goal (null: the task's, 100 / 300 / 100 / 200)
+out: null         # manifest path; null writes <run dir>/<task>-<suite>.json

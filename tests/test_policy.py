@@ -119,7 +119,7 @@ def test_policy_training_reports_chunk_errors_and_the_dp_recipe_evaluates(tiny_r
     metrics = json.loads((tiny_runs.policy / "metrics.json").read_text())
     assert metrics["horizon"] == 8 and {"chunk_mse", "zero_mse", "mean_mse", "ratio_to_zero", "ratio_to_mean"} <= set(metrics)
     result = run_script(
-        "recipes/evaluate.py", "method=dp", f"policy_run={tiny_runs.policy}", "suite=test", "episodes=2", "budget=5",
+        "recipes/evaluate.py", "method=dp", f"policy_run={tiny_runs.policy}", "suite=layout", "episodes=2", "budget=5",
         f"hydra.run.dir={tmp_path / 'eval'}",
     )
     assert result.returncode == 0, result.stderr[-3000:]

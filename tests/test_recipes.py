@@ -41,7 +41,7 @@ def test_show_task_names_an_unknown_task(tmp_path):
 
 def test_make_suite_writes_the_seeded_suite(tmp_path):
     out = tmp_path / "triple.json"
-    run_recipe("make_suite", "task=cube-triple", "episodes=3", "seed=1000", f"out={out}", f"hydra.run.dir={tmp_path}")
+    run_recipe("make_suite", "task=cube-triple", "suite=layout", "episodes=3", "seed=1000", f"out={out}", f"hydra.run.dir={tmp_path}")
     written = load_suite(out, task="cube-triple")
     expected = generate_suite("cube-triple", 3, seed=1000)
     assert np.array_equal(written.episodes[2].goal.qpos, expected.episodes[2].goal.qpos)

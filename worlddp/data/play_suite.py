@@ -56,4 +56,4 @@ def play_suite(root: str | Path, offset: int = 40, num_episodes: int = 50, split
         sim.close()
     if len(episodes) < num_episodes:
         raise RuntimeError(f"only {len(episodes)} of {num_episodes} unsolved (frame, frame + {offset}) pairs found in {root}")
-    return EpisodeSuite(task=spec.name, seed=seed, episodes=episodes)
+    return EpisodeSuite(task=spec.name, seed=seed, episodes=episodes, provenance={"kind": "play", "data": str(root), "offset": offset})

@@ -31,12 +31,23 @@ class ManifestError(ValueError):
 
 @dataclass
 class EpisodeSuite:
-    """An ordered list of episodes of one task; ``source`` is the manifest it was read from, if any."""
+    """An ordered list of episodes of one task; ``source`` is the manifest it was read from, if any;
+    ``provenance`` says how the episodes were made (trajectory suites: the play episodes they come from)."""
 
     task: str
     seed: int | None
     episodes: list[Episode]
     source: str | None = field(default=None, compare=False)
+    provenance: dict | None = None
+
+    @property
+    def kind(self) -> str:
+        """``trajectory``, ``play`` or ``layout`` (random layouts, the default of ``generate_suite``)."""
+        return (self.provenance or {}).get("kind", "layout")
+
+    def head(self, count: int) -> EpisodeSuite:
+        """The first ``count`` episodes."""
+        return EpisodeSuite(self.task, self.seed, self.episodes[:count], self.source, self.provenance)
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -51,6 +62,7 @@ class EpisodeSuite:
             "task": self.task,
             "seed": self.seed,
             "num_episodes": len(self.episodes),
+            "provenance": self.provenance,
             "episodes": [episode.to_json() for episode in self.episodes],
         }
 
@@ -137,7 +149,7 @@ def load_suite(path: str | Path, task: str | None = None) -> EpisodeSuite:
                 f"episode {index} of manifest {path} is malformed ({type(error).__name__}: {error}); each episode "
                 "needs start and goal with qpos and qvel lists (and button_states for scene tasks)"
             ) from None
-    return EpisodeSuite(task=manifest_task, seed=data.get("seed"), episodes=episodes, source=str(path))
+    return EpisodeSuite(task=manifest_task, seed=data.get("seed"), episodes=episodes, source=str(path), provenance=data.get("provenance"))
 
 
 def check_suite_fits(suite: EpisodeSuite, sim: Simulator) -> None:
