@@ -2,3 +2,5 @@
 dynamics_run: ???     # a finished `recipes/train.py stage=dynamics` run directory
 contact_run: null     # optionally a `stage=contact` run on the same slot cache
 batch_size: 64
+planner_gap: 33       # the planner's moves: T moves of gap env steps (conf/planner/pf.yaml), scored open loop
+planner_horizon: 3    # ... (null planner_gap: skipped)

@@ -21,7 +21,7 @@ from worlddp.eval.world_model import evaluate_world_model
 def main(cfg: DictConfig) -> dict:
     torch.set_num_threads(1)
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    metrics = evaluate_world_model(cfg.dynamics_run, cfg.contact_run, out_dir, cfg.batch_size)
+    metrics = evaluate_world_model(cfg.dynamics_run, cfg.contact_run, out_dir, cfg.batch_size, cfg.planner_gap, cfg.planner_horizon)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()})
     return metrics

@@ -10,6 +10,7 @@ from worlddp.envs import get_task
 from worlddp.modules.backbones import DinoV2, PixelPatches
 from worlddp.pipeline import REPO, _value, rendition_of
 from worlddp.planning import PlannerConfig
+from worlddp.planning.config import check_time_scale
 from worlddp.train.oce_stage import build_oce
 from worlddp.train.policy_stage import build_policy
 from worlddp.train.world_model_stage import build_contact_head, build_world_model
@@ -76,7 +77,9 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
         if get_task(task).objects != spec.objects:
             raise ValueError(f"also_evaluate task {task} has other objects than {exp.task}, whose models the pipeline trains")
         for name in exp.planners:
-            planner = PlannerConfig.from_config(composed("evaluate", [f"task={task}", f"planner={name}", "policy_run=DRY"]).planner)
+            planner = PlannerConfig.from_config(composed("evaluate", [f"task={task}", f"planner={name}", "policy_run=DRY", *exp.evaluate]).planner)
+            check_time_scale(planner, min(dyn_cfg.dynamics.window, episode_len), dyn_cfg.dynamics.n_frames, dyn_cfg.dynamics.stride,
+                             where=f"experiment.dynamics ({exp.name})")
             rows.append({"stage": f"eval {task}", "model": f"planner {name}: T={planner.planning_horizon} Q={planner.num_candidates} "
                          f"M={planner.top_k} L={planner.optim_steps} sigma={planner.sigma} lambda={planner.lambda_plan}",
                          "params": 0, "steps": 0, "batch": 0})

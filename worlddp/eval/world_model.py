@@ -1,5 +1,7 @@
-"""Evaluation of a trained world model: open-loop slot error against copying, contact AUROC, and a picture
-of ground-truth frames beside the masks the OCE decoder reads from the predicted slots."""
+"""Evaluation of a trained world model: open-loop slot error against copying, at the training windows'
+random gaps and at the planner's own moves (T moves of ``gap`` steps, all slots and object slots alone),
+contact AUROC, and a picture of ground-truth frames beside the masks the OCE decoder reads from the
+predicted slots."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from worlddp.data.slots import load_oce_run, open_slots, run_slot_card
 from worlddp.envs import get_task, keys
 from worlddp.eval.figures import rollout_sheet
 from worlddp.modules.oce import SLOTS
+from worlddp.planning.cost import FIRST_OBJECT_SLOT
 from worlddp.train.trainer import load_run, run_config
 from worlddp.train.world_model_stage import (
     build_contact_head,
@@ -24,9 +27,26 @@ from worlddp.train.world_model_stage import (
 )
 
 ROLLOUT_STEPS = 4
+PLANNER_HISTORY = 1  # frames the hierarchical policy's latent env keeps (worlddp.policy.hierarchical)
 
 
-def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | None, out_dir: Path, batch_size: int = 64) -> dict:
+def planner_move_errors(model, data: PlayData, split: str, gap: int, moves: int, batch_size: int) -> dict:
+    """Open-loop error / copying after 1..``moves`` moves of ``gap`` steps (windows every ``gap`` steps), each
+    predicted from the last frame alone as the planner's latent env does, over all slots
+    (``planner_ratio_k``) and over the object slots alone (``planner_object_ratio_k``)."""
+    if gap * moves >= data.episode_len:
+        raise ValueError(f"planner moves {moves} x gap {gap} = {gap * moves} steps do not fit episodes of {data.episode_len} steps: "
+                         "pass planner_gap and planner_horizon that do")
+    windows = fixed_batches(data.dynamics_windows(batch_size, split, moves + 1, stride=gap), seed=3)
+    horizons = tuple(range(1, moves + 1))
+    every = open_loop_errors(model, windows, horizons, context=PLANNER_HISTORY)
+    objects = open_loop_errors(model, windows, horizons, slots=slice(FIRST_OBJECT_SLOT, None), context=PLANNER_HISTORY)
+    return {f"planner_ratio_{h}": every[f"error_ratio_{h}"] for h in horizons} | {
+        f"planner_object_ratio_{h}": objects[f"error_ratio_{h}"] for h in horizons} | {"planner_gap": gap, "planner_moves": moves}
+
+
+def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | None, out_dir: Path, batch_size: int = 64,
+                         planner_gap: int | None = None, planner_horizon: int | None = None) -> dict:
     dynamics_run = Path(dynamics_run)
     cfg = run_config(dynamics_run)
     slot_card = run_slot_card(cfg)
@@ -40,6 +60,8 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
     with torch.no_grad():
         windows = fixed_batches(data.dynamics_windows(batch_size, split, ROLLOUT_STEPS + 1, window), seed=2)
         metrics |= open_loop_errors(model, windows, horizons=tuple(range(1, ROLLOUT_STEPS + 1)))
+        if planner_gap is not None:
+            metrics |= planner_move_errors(model, data, split, planner_gap, planner_horizon, batch_size)
         if contact_run is not None:
             objects = get_task(data.task).objects
             contact_cfg = run_config(contact_run)

@@ -151,14 +151,17 @@ class CDiT(nn.Module):
         shift, scale = self.final_modulation(cond)[:, :, None].chunk(2, dim=-1)
         return frames + self.final(_modulate(self.final_norm(x), shift, scale))  # residual: zero-init copies
 
-    def rollout(self, history: torch.Tensor, latents: torch.Tensor, gaps: torch.Tensor) -> torch.Tensor:
+    def rollout(self, history: torch.Tensor, latents: torch.Tensor, gaps: torch.Tensor, context: int | None = None) -> torch.Tensor:
         """Autoregressive prediction for a batch of candidates, one forward per step for all of them.
 
         history (B, H, N, d) known frames; latents (B, T, A) and gaps (B, T) the moves after the last one.
-        Returns (B, T, N, d) predicted frames. The latents of the known frames do not matter (each
-        prediction depends only on its own latent and earlier frames), so zeros stand in for them.
+        Returns (B, T, N, d) predicted frames, each from the last ``context`` frames (default: the CDiT's
+        whole context; the planners' latent env keeps its own history, usually 1). The latents of the
+        known frames do not matter (each prediction depends only on its own latent and earlier frames),
+        so zeros stand in for them.
         """
-        frames = history[:, -self.cfg.max_context :]
+        keep = min(context or self.cfg.max_context, self.cfg.max_context)
+        frames = history[:, -keep:]
         predicted = []
         for t in range(latents.shape[1]):
             window_latents = latents.new_zeros(*frames.shape[:2], latents.shape[-1])
@@ -167,7 +170,7 @@ class CDiT(nn.Module):
             window_gaps[:, -1] = gaps[:, t]
             step = self(frames, window_latents, window_gaps)[:, -1:]  # the prediction after the last frame
             predicted.append(step)
-            frames = torch.cat([frames, step], dim=1)[:, -self.cfg.max_context :]
+            frames = torch.cat([frames, step], dim=1)[:, -keep:]
         return torch.cat(predicted, dim=1)
 
 

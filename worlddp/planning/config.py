@@ -16,6 +16,7 @@ from worlddp.planning.planners import (
     ParticleFilterPlanner,
     SamplingPlanner,
 )
+from worlddp.planning.prior import LatentPrior
 from worlddp.planning.seeds import KeypointSeeds
 
 PLANNERS = ("pf", "cem", "mppi")
@@ -37,7 +38,8 @@ class PlannerConfig:
     gap: int = 30
     history: int = 1  # frames of slot history in the latent state
     keep_means: bool = True  # PF: the particles are candidates of the next step too
-    seeds: bool = True  # PF: keypoint seeds through the action encoder (else zero means)
+    seeds: bool = True  # PF: keypoint seeds through the action encoder (else the prior's mean)
+    prior: bool = True  # search where the latents of real play chunks live (worlddp.planning.prior)
     temperature: float = 1.0  # MPPI
     compile: bool = False  # torch.compile the CDiT step of the latent env
     bf16: bool = False  # bfloat16 autocast of the CDiT step
@@ -58,16 +60,43 @@ class PlannerConfig:
         return cls(**{k: v for k, v in values.items() if k in names})
 
 
+def trained_moves(window: int, n_frames: int, stride: int | None = None) -> tuple[int, int]:
+    """(the longest single move, the longest span) in env steps of a world model trained on ``n_frames``
+    frames at random increasing steps inside ``window`` steps (or every ``stride`` steps)."""
+    if stride is not None:
+        return stride, stride * (n_frames - 1)
+    return window - (n_frames - 1), window - 1
+
+
+def check_time_scale(cfg: PlannerConfig, window: int, n_frames: int, stride: int | None = None, where: str = "the world model") -> None:
+    """Refuse a planner whose moves (``gap``) or imagined span (T x ``gap``) the world model never saw in
+    training: a latent action stands for ``gap`` env steps everywhere."""
+    longest_move, longest_span = trained_moves(window, n_frames, stride)
+    span = cfg.planning_horizon * cfg.gap
+    trained = f"dynamics.window={window}, n_frames={n_frames}" + (f", stride={stride}" if stride else "")
+    if cfg.gap > longest_move:
+        raise ValueError(f"planner gap={cfg.gap} env steps per latent action, but {where} ({trained}) was trained on moves of at most "
+                         f"{longest_move} steps: lower planner.gap or train on a longer dynamics.window")
+    if span > longest_span:
+        raise ValueError(f"planner T x gap = {cfg.planning_horizon} x {cfg.gap} = {span} env steps, but {where} ({trained}) was trained on "
+                         f"windows spanning at most {longest_span} steps: lower planner.gap or planner.planning_horizon, or train on a "
+                         f"dynamics.window of at least {span + 1}")
+    if stride is not None and cfg.gap != stride:
+        raise ValueError(f"planner gap={cfg.gap}, but {where} was trained on fixed moves of stride={stride} steps: use planner.gap={stride}")
+
+
 def make_latent_env(
     cfg: PlannerConfig, dynamics: CDiT, num_objects: int, contact_head=None, contact_input=None,
-    raw_actions: ActionEncoder | None = None, object_tokens: bool = True,
+    raw_actions: ActionEncoder | None = None, object_tokens: bool = True, prior: LatentPrior | None = None,
 ) -> LatentEnv:
     """The latent env with the object-centric cost (contact term only when a head is given); with
-    ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps."""
+    ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps; with ``prior``
+    (used when ``cfg.prior``) its latent actions live in the prior's box."""
     cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan)
     return LatentEnv(
         dynamics, num_objects, cost, history=cfg.history, gap=cfg.gap, latent_dim=dynamics.cfg.latent_dim,
         action_encoder=raw_actions, object_tokens=object_tokens, compile=cfg.compile, bf16=cfg.bf16,
+        action_prior=prior if cfg.prior else None,
     )
 
 
@@ -80,8 +109,9 @@ def make_planner(cfg: PlannerConfig, env: LatentEnv) -> SamplingPlanner:
     return MPPIPlanner(env, temperature=cfg.temperature, **budget)
 
 
-def make_seeds(cfg: PlannerConfig, action_encoder: ActionEncoder) -> KeypointSeeds | None:
-    """Keypoint seeds for the particle filter (None for CEM / MPPI or ``seeds=false``)."""
+def make_seeds(cfg: PlannerConfig, action_encoder: ActionEncoder, reference=None) -> KeypointSeeds | None:
+    """Keypoint seeds for the particle filter (None for CEM / MPPI or ``seeds=false``); ``reference``: real
+    play chunks (K, gap, 5) whose yaw and gripper columns the seeds take."""
     if cfg.name != "pf" or not cfg.seeds:
         return None
-    return KeypointSeeds(action_encoder, num_seeds=cfg.top_k, horizon=cfg.planning_horizon, gap=cfg.gap)
+    return KeypointSeeds(action_encoder, num_seeds=cfg.top_k, horizon=cfg.planning_horizon, gap=cfg.gap, reference=reference)

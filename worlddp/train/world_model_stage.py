@@ -52,18 +52,21 @@ def window_moves(model: nn.Module, window) -> tuple[torch.Tensor, torch.Tensor]:
     return latents, (steps[:, 1:] - steps[:, :-1]).float()
 
 
-def open_loop_errors(model: WorldModel, windows: list, horizons: tuple[int, ...] = (1, 3)) -> dict:
+def open_loop_errors(model: WorldModel, windows: list, horizons: tuple[int, ...] = (1, 3), slots: slice = slice(None),
+                     context: int | None = None) -> dict:
     """Open-loop MSE of slots rolled out from each window's first frame, and its ratio to the error of
-    copying that frame (``error_ratio_h`` < 1: better than standing still), summed over ``windows``."""
+    copying that frame (``error_ratio_h`` < 1: better than standing still), summed over ``windows``;
+    ``slots`` selects the slots scored (default: all), ``context`` the frames each prediction sees."""
     model_err, copy_err = dict.fromkeys(horizons, 0.0), dict.fromkeys(horizons, 0.0)
     for window in windows:
         window = window.to(model_device(model))
-        slots = window[SLOTS]
+        frames = window[SLOTS]
         latents, gaps = window_moves(model, window)
-        rolled = model.dynamics.rollout(slots[:, :1], latents[:, : max(horizons)], gaps[:, : max(horizons)])
+        rolled = model.dynamics.rollout(frames[:, :1], latents[:, : max(horizons)], gaps[:, : max(horizons)], context)[:, :, slots]
+        truth = frames[:, :, slots]
         for h in horizons:
-            model_err[h] += F.mse_loss(rolled[:, h - 1], slots[:, h]).item()
-            copy_err[h] += F.mse_loss(slots[:, 0], slots[:, h]).item()
+            model_err[h] += F.mse_loss(rolled[:, h - 1], truth[:, h]).item()
+            copy_err[h] += F.mse_loss(truth[:, 0], truth[:, h]).item()
     return {f"error_ratio_{h}": model_err[h] / copy_err[h] for h in horizons} | {
         f"mse_{h}": model_err[h] / len(windows) for h in horizons
     }
