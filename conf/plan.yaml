@@ -8,7 +8,7 @@ dynamics_run: ???     # a stage=dynamics run of recipes/train.py
 contact_run: null     # a stage=contact run on the same slots (null: no contact term)
 episode: 0            # which held-out episode of the run's dataset
 start: 0              # plan from this frame ...
-offset: 60            # ... towards the frame this many steps later
+offset: 99            # ... towards the frame this many steps later (T x gap: the planner's own span)
 target: all           # all | most_changed | an object index | a list of them
 seed: 0
 threads: 1

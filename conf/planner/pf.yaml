@@ -12,10 +12,12 @@ sigma: ${.paper.${task}.sigma}
 top_k: ${.paper.${task}.top_k}                         # M (elites)
 optim_steps: ${.paper.${task}.optim_steps}             # L
 lambda_plan: ${.paper.${task}.lambda_plan}
-gap: 30              # env steps per latent action (not in the paper)
+gap: 33              # env steps per latent action (not in the paper): T x gap must fit the world model's
+                     # training windows (100 steps: 3 x 33 = 99), checked when the planner is built
 history: 1           # frames of slot history in the latent state
 keep_means: true     # the particles are candidates of the next step too (pseudo-code: false)
-seeds: true          # keypoint seeds through the action encoder (false: zero means)
+seeds: true          # keypoint seeds through the action encoder (false: the prior's mean)
+prior: true          # search where the latents of real play chunks of gap steps live (sigma in units of their spread)
 temperature: 1.0     # unused by the PF
 compile: false       # torch.compile the CDiT step (benchmarks/planning.py --compile)
 bf16: false          # bfloat16 autocast of the CDiT step (states and costs stay float32)

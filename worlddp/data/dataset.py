@@ -181,6 +181,19 @@ class PlayData:
         sampler = PolicyPairSampler(self.slots(split), self.episode_len, horizon)
         return self._buffer(sampler, batch_size * 2, _PolicyChunks(self._columns.get(dk.ACTION), horizon))
 
+    def action_chunks(self, count: int, length: int, split: str = "train", seed: int = 0) -> torch.Tensor:
+        """``count`` chunks (count, length, 5) of ``length`` consecutive stored actions inside one episode,
+        drawn with ``seed`` (the planners' prior over latent actions and the seeds' yaw and gripper)."""
+        if not 1 <= length < self.episode_len:
+            raise ValueError(f"chunks of {length} actions must be in 1..{self.episode_len - 1} (the episode length is {self.episode_len})")
+        slots = self.slots(split)
+        slots = slots if len(slots) else self.slots("all")
+        generator = torch.Generator().manual_seed(seed)
+        episode = slots[torch.randint(len(slots), (count,), generator=generator)]
+        first = torch.randint(self.episode_len - length + 1, (count,), generator=generator)
+        rows = (episode * self.episode_len + first)[:, None] + torch.arange(length)  # (count, length)
+        return self._columns.get(dk.ACTION)[rows.reshape(-1)].reshape(count, length, -1).float()
+
     def contact_frequency(self) -> torch.Tensor:
         """(num_objects,) fraction of stored frames in which the gripper touches each object."""
         return self._columns.get(keys.CONTACT)[: len(self)].float().mean(0)

@@ -16,16 +16,24 @@ from worlddp.eval.figures import plan_sheet
 from worlddp.modules.oce import SLOTS
 from worlddp.planning import (
     INIT_MEANS,
+    PLAN,
     PLAN_COST,
     SUBGOALS,
     PlannerConfig,
-    make_latent_env,
     make_planner,
-    make_seeds,
 )
 from worlddp.planning.cost import object_slot_cost, select_targets
 from worlddp.planning.latent_env import planning_start
 from worlddp.planning.models import load_world_model
+from worlddp.planning.prior import LatentPrior
+
+
+def plan_latent_distance(plan: torch.Tensor, prior: LatentPrior) -> dict:
+    """How far the plan's latent actions (..., T, A) lie from the latents of real play chunks: the median
+    over its steps of the distance to the nearest real latent (per dimension in units of the real
+    latents' spread), and that over the real latents' own median nearest-neighbour distance."""
+    distance = float(prior.nearest_distance(plan).median())
+    return {"plan_latent_distance": distance, "plan_latent_distance_ratio": distance / prior.typical_distance()}
 
 
 def plan_between_frames(cfg: DictConfig, out_dir: Path) -> dict:
@@ -34,8 +42,8 @@ def plan_between_frames(cfg: DictConfig, out_dir: Path) -> dict:
     if get_task(cfg.task).objects != get_task(wm.task).objects:
         raise ValueError(f"task={cfg.task} but the world model was trained on {wm.task} play data: pass task={wm.task}")
     planner_cfg = PlannerConfig.from_config(cfg.planner)
-    env = make_latent_env(planner_cfg, wm.model.dynamics, wm.slot_card["num_slots"] - 2, wm.contact_head, wm.contact_input)
-    planner, seeds = make_planner(planner_cfg, env), make_seeds(planner_cfg, wm.model.encoder)
+    env = wm.latent_env(planner_cfg)
+    planner, seeds = make_planner(planner_cfg, env), wm.seeds(planner_cfg)
     oce_cfg, oce, _, _ = load_oce_run(wm.slot_card["source"]["run"])
     data = PlayData(wm.data, rendition=oce_cfg.rendition)
     data.join(open_slots(wm.data, wm.slots))
@@ -68,7 +76,7 @@ def plan_between_frames(cfg: DictConfig, out_dir: Path) -> dict:
         "start_distance": object_slot_cost(history[:, -1], goal, mask).item(),
         "plan_distance": object_slot_cost(out[SUBGOALS][:, -1], goal, mask).item(),
         "plan_cost": out[PLAN_COST].item(),
-    }
+    } | plan_latent_distance(out[PLAN], wm.latent_prior(planner_cfg.gap))
     with torch.no_grad():
         decoded = torch.cat([history[:, -1], out[SUBGOALS][0], goal])  # (T + 2, N, d)
         logits, _ = oce.decoder(decoded)

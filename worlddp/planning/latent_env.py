@@ -16,11 +16,12 @@ import torch
 import torch.nn as nn
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.data import Binary, Composite, Unbounded
+from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
 from worlddp.modules.dynamics import ACTION_DIM, ActionEncoder, CDiT
 from worlddp.planning.cost import ObjectCentricCost
+from worlddp.planning.prior import LatentPrior
 
 HISTORY = "slot_history"  # (H, N, d)
 CONTACT_MAX = "contact_max"  # (O,): max over the imagined steps so far of the contact probabilities
@@ -118,6 +119,8 @@ class LatentEnv(ModelBasedEnvBase):
             global embedding, whose cost targets every token).
         compile: run the CDiT step through ``torch.compile``.
         bf16: run the CDiT step under bfloat16 autocast.
+        action_prior: where the latents of real action chunks of ``gap`` steps live; the action spec is
+            then their box (``Bounded``) and the planners sample in units of their spread.
         device: where the env's specs live (default: the CDiT's device).
     """
 
@@ -133,6 +136,7 @@ class LatentEnv(ModelBasedEnvBase):
         object_tokens: bool = True,
         compile: bool = False,
         bf16: bool = False,
+        action_prior: LatentPrior | None = None,
         device=None,
     ):
         if not 1 <= history <= dynamics.cfg.max_context:
@@ -152,6 +156,9 @@ class LatentEnv(ModelBasedEnvBase):
             device = next((p.device for p in dynamics.parameters()), torch.device("cpu"))
         super().__init__(TensorDictSequential(*steps), device=device, batch_size=torch.Size([]))
         self.cost = cost
+        if action_prior is not None and action_encoder is not None:
+            raise ValueError("a latent-action prior needs latent actions: the env takes raw chunks (action_encoder given)")
+        self.action_prior = None if action_prior is None else action_prior.to(self.device)
         n, d = dynamics.cfg.num_slots, dynamics.cfg.slot_dim
         self.observation_spec = Composite(
             {
@@ -163,10 +170,21 @@ class LatentEnv(ModelBasedEnvBase):
                 CONTACT_REF: Unbounded((num_objects,)),
             }
         )
-        self.action_spec = Unbounded((int(gap) * ACTION_DIM,) if action_encoder is not None else (latent_dim,))
+        if self.action_prior is not None:
+            self.action_spec = Bounded(self.action_prior.low, self.action_prior.high, (latent_dim,), device=self.device)
+        elif action_encoder is not None:
+            self.action_spec = Bounded(-1.0, 1.0, (int(gap) * ACTION_DIM,), device=self.device)  # the raw action box
+        else:
+            self.action_spec = Unbounded((latent_dim,))
         self.reward_spec = Unbounded((1,))
         flag = Binary(n=1, shape=(1,), dtype=torch.bool)
         self.full_done_spec = Composite(done=flag.clone(), terminated=flag.clone())
+
+    def to(self, device) -> LatentEnv:
+        super().to(device)
+        if self.action_prior is not None:
+            self.action_prior = self.action_prior.to(device)
+        return self
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         """The given observations (a planning start), or zeros of the specs' shapes."""

@@ -4,16 +4,22 @@ head: WorldDP's slot model, a patch-state model (DINO-WM, w/o OCE) or a LeWM run
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import torch
 import torch.nn as nn
 
+from worlddp.data.dataset import PlayData
 from worlddp.data.slots import run_slot_card
 from worlddp.data.storage import RENDITION_CARD, RENDITIONS, load_card, read_json
 from worlddp.envs import get_task
 from worlddp.modules.dynamics import ContactHead
 from worlddp.modules.lewm import LeWMEncoder
+from worlddp.planning.config import PlannerConfig, check_time_scale, make_latent_env, make_seeds
+from worlddp.planning.latent_env import LatentEnv
+from worlddp.planning.prior import PRIOR_CHUNKS, LatentPrior
+from worlddp.planning.seeds import KeypointSeeds
 from worlddp.policy.encoder import is_patch_cache, load_state_encoder
 from worlddp.train.baseline_stages import build_lewm
 from worlddp.train.trainer import load_run, run_config
@@ -40,6 +46,39 @@ class TrainedWorldModel:
     object_tokens: bool  # states are robot, background and object slots
     contact_head: ContactHead | None = None
     contact_input: Callable | None = None
+    moves: dict = field(default_factory=dict)  # the training windows: window, n_frames, stride
+
+    def check_time_scale(self, planner: PlannerConfig) -> None:
+        """Refuse a planner whose moves lie outside this model's training windows."""
+        if self.moves:
+            check_time_scale(planner, **self.moves, where=f"the world model trained on {self.data}")
+
+    def play_chunks(self, length: int, count: int = PRIOR_CHUNKS) -> torch.Tensor:
+        """Real action chunks (count, length, 5) of its play data."""
+        return PlayData(self.data).action_chunks(count, length, seed=PRIOR_SEED)
+
+    def latent_prior(self, gap: int) -> LatentPrior:
+        """Where its action encoder's latents of real play chunks of ``gap`` steps live."""
+        encoder = self.model.encoder
+        device = next(encoder.parameters()).device
+        return LatentPrior.from_chunks(encoder, self.play_chunks(gap).to(device))
+
+    def latent_env(self, planner: PlannerConfig, raw_actions: bool = False) -> LatentEnv:
+        """The latent env a planner of ``planner``'s settings searches (refused outside the training windows;
+        latent actions inside the prior of real chunks when ``planner.prior``; raw chunks with ``raw_actions``)."""
+        self.check_time_scale(planner)
+        prior = self.latent_prior(planner.gap) if planner.prior and not raw_actions else None
+        return make_latent_env(
+            planner, self.model.dynamics, len(get_task(self.task).objects), self.contact_head, self.contact_input,
+            raw_actions=self.model.encoder if raw_actions else None, object_tokens=self.object_tokens, prior=prior,
+        )
+
+    def seeds(self, planner: PlannerConfig) -> KeypointSeeds | None:
+        """The particle filter's keypoint seeds, their yaw and gripper from real play chunks."""
+        return make_seeds(planner, self.model.encoder, self.play_chunks(planner.gap))
+
+
+PRIOR_SEED = 0  # the play chunks a prior is made from
 
 
 def _load_lewm(run: str | Path, cfg) -> TrainedWorldModel:
@@ -63,8 +102,11 @@ def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = 
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     task = load_card(dyn_cfg.data)["task"]
     encoder, image_size, look = load_state_encoder(dyn_cfg.data, slot_card)
+    episode_len = load_card(dyn_cfg.data)["collection"]["episode_len"]
+    moves = {"window": min(dyn_cfg.dynamics.window, episode_len), "n_frames": dyn_cfg.dynamics.n_frames, "stride": dyn_cfg.dynamics.get("stride")}
     out = TrainedWorldModel(
         task, Path(dyn_cfg.data), dyn_cfg.slots, slot_card, model.requires_grad_(False), encoder, image_size, look, not is_patch_cache(slot_card),
+        moves=moves,
     )
     if contact_run is not None:
         contact_cfg = run_config(contact_run)

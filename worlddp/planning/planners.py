@@ -7,6 +7,11 @@ All three are ``torchrl.modules.MPCPlannerBase`` subclasses with the constructor
 and ranks them by summed reward (rewards after a ``done`` are masked, as TorchRL's planners do). A call
 writes the first action and, beside it, the whole latent action sequence (``plan``), the imagined frames
 it leads to (``subgoals``, the last frame of the state history after each step) and its terminal cost.
+
+On an env with an ``action_prior`` (``worlddp.planning.prior.LatentPrior``: where the latents of real
+action chunks live) the search starts at the prior's mean and samples in units of its per-dimension
+spread; every candidate is projected onto the env's action spec (the prior's box). On any other env
+the planners start at zero with unit spread, as TorchRL's.
 """
 
 from __future__ import annotations
@@ -81,6 +86,13 @@ class SamplingPlanner(MPCPlannerBase):
         rewards = _mask_post_done_reward(rollout, self.reward_key, _planning_done_keys(self.env), time_dim=-2)  # (*B, K, T, 1)
         return rewards.sum(-2).squeeze(-1), rollout
 
+    def prior_moments(self, shape: tuple[int, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The search's starting mean and spread, each of ``shape`` (..., A): the env's latent prior, or 0 and 1."""
+        prior = getattr(self.env, "action_prior", None)
+        if prior is None:
+            return torch.zeros(shape, device=self.env.device), torch.ones(shape, device=self.env.device)
+        return prior.mean.expand(shape).clone(), prior.std.expand(shape).clone()
+
     def search(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         """The optimisation; returns the outputs of ``_chosen`` (and any planner-specific extras)."""
         raise NotImplementedError
@@ -117,10 +129,11 @@ class SamplingPlanner(MPCPlannerBase):
 
 class ParticleFilterPlanner(SamplingPlanner):
     """The paper's particle filter (Algorithm 1), batched: ``num_candidates`` (Q) latent action sequences
-    are sampled around ``top_k`` (M) particle means with standard deviation ``sigma``, the top M become
-    the next means (no Gaussian refit, so distinct modes survive), and after ``optim_steps`` (L) the best
-    particle is the plan. Means start from the seeds at ``init_means_key`` (M', T, A) when the input has
-    them, else from zero. With ``keep_means`` the current means are candidates too, so the best cost
+    are sampled around ``top_k`` (M) particle means with standard deviation ``sigma`` (in units of the
+    latent prior's spread on an env with one), the top M become the next means (no Gaussian refit, so
+    distinct modes survive), and after ``optim_steps`` (L) the best particle is the plan. Means start
+    from the seeds at ``init_means_key`` (M', T, A) when the input has them, else from the prior's mean
+    (zero without one). With ``keep_means`` the current means are candidates too, so the best cost
     never rises from one step to the next (the paper's pseudo-code resamples them all).
     """
 
@@ -151,13 +164,14 @@ class ParticleFilterPlanner(SamplingPlanner):
                     f"A={self.action_spec.shape[-1]})"
                 )
             return seeds
-        return torch.zeros(*tensordict.batch_size, 1, self.planning_horizon, *self.action_spec.shape, device=self.env.device)
+        return self.prior_moments((*tensordict.batch_size, 1, self.planning_horizon, *self.action_spec.shape))[0]
 
     def search(self, tensordict):
         means = self.initial_means(tensordict)  # (*B, M', T, A)
+        spread = self.sigma * self.prior_moments(self.action_spec.shape)[1]  # (A,)
         for _ in range(self.optim_steps):
             owner = torch.arange(self.num_candidates, device=means.device) % means.shape[-3]  # candidate -> its mean
-            candidates = means[..., owner, :, :] + self.sigma * torch.randn(
+            candidates = means[..., owner, :, :] + spread * torch.randn(
                 *means.shape[:-3], self.num_candidates, *means.shape[-2:], device=means.device
             )  # (*B, Q, T, A)
             if self.keep_means:
@@ -171,14 +185,13 @@ class ParticleFilterPlanner(SamplingPlanner):
 
 
 class CEMPlanner(SamplingPlanner):
-    """The cross-entropy method exactly as ``torchrl.modules.CEMPlanner`` (zero mean, unit std, elite
-    mean/std refit; the same random draws for the same seed), returning the final mean as the plan. One
-    extra rollout of that mean gives its subgoals and cost."""
+    """The cross-entropy method as ``torchrl.modules.CEMPlanner`` (elite mean/std refit; on an env without
+    a latent prior exactly TorchRL's: zero mean, unit std, the same random draws for the same seed),
+    returning the final mean as the plan. One extra rollout of that mean gives its subgoals and cost."""
 
     def search(self, tensordict):
         shape = (*tensordict.batch_size, 1, self.planning_horizon, *self.action_spec.shape)
-        mean = torch.zeros(shape, device=self.env.device)
-        std = torch.ones_like(mean)
+        mean, std = self.prior_moments(shape)
         for _ in range(self.optim_steps):
             candidates = mean + std * torch.randn(*shape[:-3], self.num_candidates, *shape[-2:], device=mean.device)
             candidates = self.action_spec.project(candidates)

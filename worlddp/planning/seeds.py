@@ -4,8 +4,10 @@ workspace, with random yaw and gripper commands, encoded into latent action sequ
 For each of M keypoints (a Latin-hypercube sample of the workspace box, so every axis is covered
 evenly) the path from the end effector is split into T equal legs; leg t becomes a chunk of ``gap``
 raw actions, each moving 1/gap of the leg (OGBench's actions are position deltas of at most 5 cm per
-step) with one random yaw rate and gripper command, and the action encoder turns it into the latent
-action of step t.
+step), and the action encoder turns it into the latent action of step t. The yaw-rate and gripper
+columns of a leg are those of a real play chunk of ``gap`` steps drawn at random (``reference``), so
+they stay inside the play data's range; without reference chunks, one random yaw rate and gripper
+command per leg.
 """
 
 from __future__ import annotations
@@ -31,13 +33,17 @@ def latin_hypercube(n: int, low: torch.Tensor, high: torch.Tensor, batch: tuple[
 class KeypointSeeds(nn.Module):
     """``forward(ee_pos (*B, 3)) -> (*B, num_seeds, horizon, latent_dim)`` initial particle means."""
 
-    def __init__(self, action_encoder: ActionEncoder, num_seeds: int, horizon: int, gap: int, workspace=WORKSPACE):
+    def __init__(self, action_encoder: ActionEncoder, num_seeds: int, horizon: int, gap: int, workspace=WORKSPACE,
+                 reference: torch.Tensor | None = None):
         super().__init__()
         if gap > action_encoder.cfg.max_len:
             raise ValueError(f"gap={gap} env steps per latent action exceeds the action encoder's max_len={action_encoder.cfg.max_len}")
+        if reference is not None and reference.shape[-2:] != (gap, 5):
+            raise ValueError(f"reference chunks of shape {tuple(reference.shape)} must be (K, gap={gap}, 5)")
         self.encoder, self.num_seeds, self.horizon, self.gap = action_encoder, num_seeds, horizon, gap
         self.register_buffer("low", torch.tensor(workspace[0]))
         self.register_buffer("high", torch.tensor(workspace[1]))
+        self.register_buffer("reference", None if reference is None else reference[..., 3:].clone())  # (K, gap, 2): yaw, gripper
 
     def raw_chunks(self, ee_pos: torch.Tensor) -> torch.Tensor:
         """The raw action chunks (*B, M, T, gap, 5) of the seed paths."""
@@ -47,6 +53,9 @@ class KeypointSeeds(nn.Module):
         move = (leg / (self.gap * POSITION_PER_UNIT)).clamp(-1, 1)  # per-step action units
         move = move[..., None, None, :].expand(*batch, m, t, self.gap, 3)
         dev = ee_pos.device
+        if self.reference is not None:
+            drawn = torch.randint(len(self.reference), (*batch, m, t), device=dev)
+            return torch.cat([move, self.reference[drawn]], dim=-1)  # yaw and gripper of real chunks
         yaw = (2 * torch.rand(*batch, m, t, 1, 1, device=dev) - 1).expand(*batch, m, t, self.gap, 1)
         grip = torch.where(torch.rand(*batch, m, t, 1, 1, device=dev) < 0.5, -1.0, 1.0).expand(*batch, m, t, self.gap, 1)
         return torch.cat([move, yaw, grip], dim=-1)
