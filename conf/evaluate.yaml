@@ -1,5 +1,5 @@
 # python recipes/evaluate.py task=cube-single method=worlddp|dp|hecrl|mpc|dinowm|lewm planner=pf|cem|mppi \
-#     policy_run=RUN dynamics_run=RUN contact_run=RUN [suite=test|play|MANIFEST episodes=50 workers=2]
+#     policy_run=RUN dynamics_run=RUN contact_run=RUN [suite=trajectory|layout|play|MANIFEST episodes=50 workers=2]
 # python recipes/evaluate.py -m row=worlddp,wo_pf,... runs=PIPELINE_DIR     (the paper's rows: conf/row/)
 defaults:
   - planner: pf
@@ -14,20 +14,26 @@ policy_run: null      # a stage=policy run of recipes/train.py (dp40 or dp100: t
 dynamics_run: null    # worlddp, mpc: a stage=dynamics run on the same state cache; dinowm: on a patch cache; lewm: a stage=lewm run
 contact_run: null     # worlddp, mpc: a stage=contact run (null: no contact term, the "w/o CP" ablation)
 subgoal_run: null     # hecrl: a stage=subgoals run on the policy's slot cache
-suite: test           # test: the task's seeded 50-episode suite | play: frame -> frame play_offset later
-                      # in held-out play episodes | a manifest path (recipes/make_suite.py)
+suite: trajectory     # trajectory: the paper's protocol, frame -> the state trajectory_offset steps later in
+                      # held-out oracle play episodes | layout: the task's seeded random layouts | play: frame ->
+                      # frame play_offset later in held-out episodes of the play data | a manifest (recipes/make_suite.py)
 episodes: 50          # the suite's first episodes
+trajectory_offset: null  # null: the task's (worlddp.data.trajectory_suite.TRAJECTORY_OFFSET: 100 / 300 / 100 / 200)
 play_offset: 40
-budget: null          # env steps per episode (null: the task's, 200 / 600 / 200 / 400)
+budget: null          # env steps per episode (null: trajectory suites twice their offset; else the task's, 200 / 600 / 200 / 400)
 workers: 1            # collector workers; the same numbers for any count and backend
 collector:
   backend: process    # process: local (MultiSyncCollector when workers > 1) | distributed: torch.distributed | ray
   options: {}         # the backend collector's own, e.g. {launcher: submitit, slurm_kwargs: {...}} for distributed
 device: cpu           # where the policies run (cuda: encoders, planner and DP on the GPU; the envs stay on the CPU)
 videos: 2             # the first episodes saved as GIFs (camera | goal | current subgoal as masks)
-steps_per_subgoal: null  # worlddp, hecrl: env steps per subgoal (null: the DP's horizon, one chunk each)
+steps_per_subgoal: null  # env steps each subgoal is tracked (null: worlddp the planner's gap, the time one latent
+                         # action stands for; hecrl the DP's horizon, one chunk each)
+behind_ratio: 0.5     # worlddp: replan from the observation when a subgoal's tracking ends farther from it than
+                      # this fraction of the move it asked for (null: never; the plan's subgoals run out first)
 stages: null          # worlddp: per-stage cost targets (null: the task's, e.g. one cube at a time)
-replan_every: null    # DP actions played per chunk before resampling (null: the whole chunk)
+replan_every: null    # DP actions played per chunk before resampling (null: worlddp 10, closed loop on each subgoal;
+                      # dp and hecrl the whole chunk)
 inference_steps: 10   # DDIM steps
 compile: false        # torch.compile the DP denoiser (the planner's CDiT step: planner.compile=true)
 seed: 0

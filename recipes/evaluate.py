@@ -19,9 +19,8 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from worlddp.envs import get_task
 from worlddp.eval.harness import evaluate_method
-from worlddp.eval.methods import METHODS, episode_suite
+from worlddp.eval.methods import METHODS, episode_budget, episode_suite
 from worlddp.eval.report import results_markdown
 
 
@@ -33,12 +32,12 @@ def main(cfg: DictConfig) -> dict:
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     method = METHODS[cfg.method.name](cfg)
     suite = episode_suite(cfg, cfg.task)
-    budget = cfg.budget or get_task(cfg.task).budget
+    budget = episode_budget(cfg, suite)
     metrics = evaluate_method(
         method, suite, budget, out_dir, workers=cfg.workers, seed=cfg.seed, videos=cfg.videos, device=cfg.device,
         backend=cfg.collector.backend, options=OmegaConf.to_container(cfg.collector.options, resolve=True),
     )
-    metrics["suite"] = str(cfg.suite)
+    metrics |= {"suite": suite.source or str(cfg.suite), "suite_kind": suite.kind}
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     (out_dir / "results.md").write_text(results_markdown(metrics))
     print(results_markdown(metrics))

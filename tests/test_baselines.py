@@ -104,7 +104,7 @@ def micro_table(micro_pipeline):
     assert first.returncode == 0, first.stderr[-3000:]
     result = run_script("recipes/pipeline.py", "experiment=micro-table", "experiment.table.rows=[]", f"hydra.run.dir={root}", timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert result.stdout.count("skipped") == 12 and "[19/19] lewm: done" in result.stdout
+    assert result.stdout.count("skipped") == 13 and "[20/20] lewm: done" in result.stdout
     return root
 
 
@@ -115,10 +115,10 @@ def test_every_row_builds_from_config_and_completes_one_episode(micro_table, row
     from worlddp.eval.report import method_label
     from worlddp.pipeline_dry_run import composed
 
-    small = ["planner.num_candidates=8", "planner.top_k=2", "planner.optim_steps=1", "steps_per_subgoal=4"]
-    if row in ("dinowm", "lewm"):
-        small = ["method.planner.num_candidates=8", "method.planner.top_k=2", "method.planner.optim_steps=1"]
-    cfg = composed("evaluate", [f"row={row}", f"runs={micro_table}", "episodes=1", "videos=0", *small])
+    small = ["planner.num_candidates=8", "planner.top_k=2", "planner.optim_steps=1", "planner.gap=3", "steps_per_subgoal=4"]
+    if row in ("dinowm", "lewm"):  # 4 chunks of 2 steps: inside the micro world models' 12-step windows
+        small = ["method.planner.num_candidates=8", "method.planner.top_k=2", "method.planner.optim_steps=1", "method.chunk=2"]
+    cfg = composed("evaluate", [f"row={row}", f"runs={micro_table}", "suite=layout", "episodes=1", "videos=0", *small])
     method = METHODS[cfg.method.name](cfg)
     metrics = evaluate_method(method, episode_suite(cfg, cfg.task), 10, tmp_path, workers=1, seed=0, videos=0)
     assert metrics["episodes"] == 1 and metrics["per_episode"][0]["steps"] == 10
@@ -131,8 +131,9 @@ def test_a_multirun_over_rows_lands_in_one_table(micro_table, tmp_path):
     sweep = tmp_path / "sweep"
     result = run_script(
         "recipes/evaluate.py", "-m", "row=dinowm,wo_cp", f"runs={micro_table}", "episodes=1", "budget=6", "videos=0",
-        "++method.planner.num_candidates=8", "++method.planner.top_k=2", "++method.planner.optim_steps=1", "planner.num_candidates=8", "planner.top_k=2",
-        "planner.optim_steps=1", "steps_per_subgoal=3", f"hydra.sweep.dir={sweep}",
+        "++method.planner.num_candidates=8", "++method.planner.top_k=2", "++method.planner.optim_steps=1", "++method.chunk=2",
+        "planner.num_candidates=8", "planner.top_k=2", "planner.optim_steps=1", "planner.gap=3", "steps_per_subgoal=3", "suite=layout",
+        f"hydra.sweep.dir={sweep}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
     labels = {json.loads(p.read_text())["label"] for p in sweep.rglob("metrics.json")}

@@ -17,20 +17,25 @@ from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy import ChunkExecutor, SlotEncoder
 from worlddp.policy.hierarchical import (
+    CHOSEN,
     INDEX,
     PLAN_SECONDS,
+    PLANNED,
     STAGE,
     SUBGOAL,
     TARGET,
+    TRACKING,
     HierarchicalPolicy,
+    PlannedSubgoals,
     SubgoalScheduler,
+    scored_objects,
 )
 from worlddp.train.world_model_stage import flatten_slots
 
 SIZE, DIM = 32, 8
 
 
-def tiny_worlddp(task: str, stages=None, steps_per_subgoal: int = 3, horizon: int = 2) -> HierarchicalPolicy:
+def tiny_worlddp(task: str, stages=None, steps_per_subgoal: int = 3, horizon: int = 2, behind_ratio=None, skip_placed=False) -> HierarchicalPolicy:
     """Untrained, tiny models of the right shapes for ``task`` (32 px images, 8-d slots)."""
     torch.manual_seed(0)
     n = len(get_task(task).entities)
@@ -41,9 +46,10 @@ def tiny_worlddp(task: str, stages=None, steps_per_subgoal: int = 3, horizon: in
     cdit = CDiT(CDiTConfig(num_slots=n, slot_dim=DIM, latent_dim=4, depth=1, heads=2, max_context=1))
     cost = ObjectCentricCost(ContactHead(ContactHeadConfig(hidden=8, num_objects=n - 2), n * DIM), flatten_slots, 0.1)
     planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, cost, latent_dim=4, gap=5), horizon, 1, 8, 2)
-    from worlddp.policy.hierarchical import DEFAULT_STAGES, PlannedSubgoals
+    from worlddp.policy.hierarchical import DEFAULT_STAGES
 
-    scheduler = SubgoalScheduler(PlannedSubgoals(planner, stages or DEFAULT_STAGES[task]), encoder, steps_per_subgoal)
+    source = PlannedSubgoals(planner, stages or DEFAULT_STAGES[task], skip_placed=skip_placed)
+    scheduler = SubgoalScheduler(source, encoder, steps_per_subgoal, behind_ratio=behind_ratio, scored=scored_objects(task))
     dp = DiffusionPolicy(DiffusionPolicyConfig(num_slots=n, slot_dim=DIM, horizon=4, hidden=16, depth=1, heads=2, inference_steps=2))
     return HierarchicalPolicy(scheduler, ChunkExecutor(dp, encoder, goal_key=SUBGOAL))
 
@@ -74,6 +80,49 @@ def test_cube_triple_plans_one_cube_per_stage_in_the_configured_order():
     assert targets == [4, 2, 3, 4, 2]
     assert rollout[STAGE].flatten().tolist() == [1, 2, 3, 4, 5]
     env.close()
+
+
+def test_each_subgoal_of_a_plan_is_tracked_for_its_steps_and_every_one_runs_inside_the_budget():
+    policy = tiny_worlddp("cube-single", steps_per_subgoal=4, horizon=3)  # T x steps = 12 = the budget
+    env = tiny_env("cube-single", policy, budget=12)
+    rollout = env.rollout(12, policy)
+    assert (rollout[PLAN_SECONDS].squeeze(-1) > 0).nonzero().flatten().tolist() == [0]
+    assert rollout[INDEX].flatten().tolist() == [0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3], "the subgoal index after each step"
+    assert torch.equal(rollout[SUBGOAL][9], rollout[PLANNED][9][2]), "step 9 tracks the third subgoal"
+    ended = (rollout[TRACKING].abs().sum(-1) > 0).nonzero().flatten().tolist()
+    assert ended == [4, 8], "a subgoal's tracking is measured on the observation after its last step"
+    env.close()
+
+
+def test_tracking_that_falls_behind_replans_from_the_observation():
+    policy = tiny_worlddp("cube-single", steps_per_subgoal=4, horizon=3, behind_ratio=1e-9)  # every subgoal counts as missed
+    env = tiny_env("cube-single", policy, budget=12)
+    rollout = env.rollout(12, policy)
+    assert (rollout[PLAN_SECONDS].squeeze(-1) > 0).nonzero().flatten().tolist() == [0, 4, 8]
+    assert (rollout[TRACKING][[4, 8], 0] > 0).all()
+    env.close()
+
+
+def test_the_scene_direct_target_is_chosen_once_per_episode_among_the_scored_objects():
+    policy = tiny_worlddp("scene-direct", steps_per_subgoal=1, horizon=1)  # a plan every step, the arm moving
+    env = tiny_env("scene-direct", policy, budget=6)
+    rollout = env.rollout(6, policy)
+    chosen = rollout[CHOSEN].flatten().tolist()
+    assert len(set(chosen)) == 1 and chosen[0] in scored_objects("scene-direct") and chosen[0] != 0, "never the unscored cube"
+    assert rollout[TARGET].argmax(-1).tolist() == [2 + chosen[0]] * 6
+    env.close()
+
+
+def test_placed_cubes_are_skipped():
+    source = tiny_worlddp("cube-triple", skip_placed=True).scheduler.source
+    goal = torch.zeros(5, DIM)
+    slots = goal.clone()
+    slots[2:] += 1.0  # every cube away from its goal ...
+    slots[2] = 0.0  # ... but cube 0, already placed
+    start_distance = torch.ones(3)
+    assert source._next_unplaced(0, slots, goal, 0, start_distance) == 1
+    assert source._next_unplaced(2, slots, goal, 0, start_distance) == 2
+    assert source._next_unplaced(0, goal, goal, 0, start_distance) == 0, "all placed: the stage stands"
 
 
 def test_the_policy_state_persists_under_a_collector():

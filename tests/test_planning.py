@@ -165,7 +165,10 @@ def test_target_selection():
     goal[1, 2] += 1.0  # object 0 in the second
     mask, ref = select_targets(start, goal, "most_changed")
     assert ref.tolist() == [[0, 1], [1, 0]] and mask.tolist() == [[0, 0, 0, 1], [0, 0, 1, 0]]
-    assert select_targets(start, goal, [0, 1])[1].tolist() == [[1, 1], [1, 1]]
+    mask, ref = select_targets(start, goal, [0, 1])
+    assert mask.tolist() == [[0, 0, 1, 1], [0, 0, 1, 1]], "the cost looks at every object of the list"
+    assert ref.tolist() == [[0, 1], [1, 0]], "the contact reference is one-hot: the listed object farthest from its goal"
+    assert select_targets(start, goal, "most_changed", scored=[0])[1].tolist() == [[1, 0], [1, 0]], "only scored objects"
     with pytest.raises(ValueError, match="object indices in 0..1"):
         select_targets(start, goal, 2)
     with pytest.raises(ValueError, match="'all', 'most_changed'"):

@@ -74,14 +74,17 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
         Stage("dynamics", "train.py", ["stage=dynamics", *on_slots, *exp.dynamics]),
         Stage("contact", "train.py", ["stage=contact", *on_slots, *exp.contact]),
         Stage("policy", "train.py", ["stage=policy", *on_slots, *exp.policy]),
-        Stage("evaluate_wm", "evaluate_wm.py", [trained("dynamics"), trained("contact")]),
+        Stage("evaluate_wm", "evaluate_wm.py", [trained("dynamics"), trained("contact"), *exp.evaluate_wm]),
     ]
     for task in [exp.task, *exp.also_evaluate]:
-        common = [f"task={task}", trained("policy"), *exp.evaluate]
-        for planner in exp.planners:
-            stages.append(Stage(f"eval-{task}-worlddp-{planner}", "evaluate.py",
-                                [*common, "method=worlddp", f"planner={planner}", trained("dynamics"), trained("contact")]))
-        stages.append(Stage(f"eval-{task}-dp", "evaluate.py", [*common, "method=dp"]))
+        for suite, suite_overrides in exp.suites.items():
+            manifest = suite_manifest(root, task, suite)
+            stages.append(Stage(f"suite-{task}-{suite}", "make_suite.py", [f"task={task}", f"suite={suite}", *suite_overrides, f"out={manifest}"]))
+            common = [f"task={task}", f"suite={manifest}", trained("policy"), *exp.evaluate]
+            for planner in exp.planners:
+                stages.append(Stage(f"eval-{task}-{suite}-worlddp-{planner}", "evaluate.py",
+                                    [*common, "method=worlddp", f"planner={planner}", trained("dynamics"), trained("contact")]))
+            stages.append(Stage(f"eval-{task}-{suite}-dp", "evaluate.py", [*common, "method=dp"]))
     if exp.get("table") is not None:
         stages += _table_stages(exp, root)
     return stages
@@ -100,9 +103,17 @@ def _table_stages(exp: DictConfig, root: Path) -> list[Stage]:
         Stage("subgoals", "train.py", ["stage=subgoals", *on_slots, *t.subgoals]),
         Stage("lewm", "train.py", ["stage=lewm", f"data={data}", f"rendition={rendition}", *t.lewm]),
     ]
-    for row in t.rows:
-        stages.append(Stage(f"eval-{exp.task}-{row}", "evaluate.py", [f"task={exp.task}", f"row={row}", f"runs={root}", *exp.evaluate]))
+    for suite in exp.suites:
+        manifest = suite_manifest(root, exp.task, suite)
+        for row in t.rows:
+            stages.append(Stage(f"eval-{exp.task}-{suite}-{row}", "evaluate.py",
+                                [f"task={exp.task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate]))
     return stages
+
+
+def suite_manifest(root: Path, task: str, suite: str) -> Path:
+    """Where the pipeline keeps the evaluation suite ``suite`` of ``task`` (the ``make_suite`` stage writes it)."""
+    return root / "suites" / f"{task}-{suite}.json"
 
 
 def _cache(root: Path, prefix: str) -> str | None:

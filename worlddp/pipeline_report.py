@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from worlddp.eval.figures import bar_chart, line_chart
-from worlddp.eval.report import comparison_table, gather
+from worlddp.eval.report import comparison_table, diagnostics_table, gather
 from worlddp.pipeline import STAGE_CARD
 
 WM_RATIOS, DP_RATIOS = ["error_ratio_1", "error_ratio_3"], ["ratio_to_zero", "ratio_to_mean"]
@@ -49,6 +49,13 @@ def write_pipeline_report(root: Path, experiment: str) -> Path:
             median = "–" if r.get("plan_seconds_median") is None else f"{r['plan_seconds_median']:.1f}"
             peak = "–" if r.get("plan_seconds_max") is None else f"{r['plan_seconds_max']:.1f}"
             lines.append(f"| {Path(r['run']).name} | {r['success']:.2f} | {r['success_ogbench']:.2f} | {r['plans']} | {median} | {peak} | {r['device']} |")
+        lines += ["", "## Where the episodes fail", "",
+                  "Medians over episodes: the scored objects' final / initial distance to the goal; a subgoal's observed distance at "
+                  "the end of its tracking / the move it asked for; the plan's imagined / observed target cost. A failed episode is "
+                  "put at `planning` (plan ratio above 0.5), `tracking` (tracking ratio above 1) or `world model` (neither: the "
+                  "imagined and the real states part ways); `policy` for DP alone (worlddp.eval.diagnostics).", "",
+                  diagnostics_table(runs)]
+        lines += [f"![{Path(r['run']).name}]({Path(r['run']).name}/distance.png)" for r in runs if (Path(r["run"]) / "distance.png").exists()]
         lines.append("")
     cards = {p.parent.name: json.loads(p.read_text()) for p in sorted(root.glob(f"*/{STAGE_CARD}"), key=lambda p: p.stat().st_mtime)}  # run order
     if cards:

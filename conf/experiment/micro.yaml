@@ -10,6 +10,9 @@ dynamics: [batch_size=4, dynamics.depth=1, dynamics.window=12, action_encoder.hi
            action_encoder.heads=2, train.steps=4, train.eval_every=2, train.log_every=1]
 contact: [batch_size=4, train.steps=4, train.eval_every=2, train.log_every=1]
 policy: [policy.horizon=8, policy.hidden=32, policy.depth=1, batch_size=4, train.steps=4, train.eval_every=2, train.log_every=1]
-evaluate: [episodes=1, budget=10, videos=1, planner.num_candidates=8, planner.top_k=2, planner.optim_steps=1, steps_per_subgoal=4]
+evaluate_wm: [planner_gap=3]                               # the planner's moves below, inside the 12-step windows
+evaluate: [budget=10, videos=1, planner.num_candidates=8, planner.top_k=2, planner.optim_steps=1, planner.gap=3, steps_per_subgoal=4]
+suites:                                                     # name: recipes/make_suite.py overrides
+  trajectory: [episodes=1, offset=20]
 planners: [pf, cem]
 also_evaluate: []

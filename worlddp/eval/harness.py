@@ -26,7 +26,8 @@ from tqdm import tqdm
 from worlddp.collectors import make_collector
 from worlddp.envs import get_task, keys, make_env
 from worlddp.envs.suites import EpisodeSuite
-from worlddp.eval.figures import save_episode_video
+from worlddp.eval.diagnostics import episode_diagnostics, failure_level, summarise_diagnostics
+from worlddp.eval.figures import line_chart, save_episode_video
 from worlddp.policy.executor import IS_INIT
 from worlddp.policy.hierarchical import PLAN_SECONDS, SUBGOAL
 
@@ -138,7 +139,7 @@ def run_episodes(
 def _record(episode: TensorDictBase, index: int, suite: EpisodeSuite) -> dict:
     last = episode[-1]["next"]
     plans = episode.get(PLAN_SECONDS, None)
-    return {
+    record = {
         "episode": index,
         "category": suite[index].category,
         "success": bool(last[keys.SUCCESS].item()),
@@ -147,7 +148,9 @@ def _record(episode: TensorDictBase, index: int, suite: EpisodeSuite) -> dict:
         "buttons_match": bool(last[keys.BUTTONS_MATCH].item()),
         "steps": episode.shape[0],
         "plan_seconds": [] if plans is None else [float(s) for s in plans.flatten() if s > 0],
-    }
+    } | episode_diagnostics(episode, suite.task)
+    record["failure_level"] = failure_level(record)
+    return record
 
 
 def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
@@ -165,6 +168,7 @@ def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
             out[f"episodes_{category}"] = len(rows)
     if task == "scene-composite":
         out["button_press"] = rate(records, "buttons_match")
+    out |= summarise_diagnostics(records)
     plans = [s for r in records for s in r["plan_seconds"]]
     out["plans"] = len(plans)
     out["plan_seconds_median"] = statistics.median(plans) if plans else None
@@ -185,4 +189,16 @@ def evaluate_method(
     metrics |= {"device": device_name(device), "wall_seconds": wall, "per_episode": records}
     for index, episode in frames.items():
         save_episode_video(episode, out_dir / f"episode_{index:03d}.gif", method.decode_subgoal)
+    distance_plot(records[:DISTANCE_PLOT_EPISODES], method.task).save(out_dir / "distance.png")
     return metrics
+
+
+DISTANCE_PLOT_EPISODES = 6
+
+
+def distance_plot(records: list[dict], task: str):
+    """The scored objects' mean distance to their goals over each episode's steps."""
+    unit = "m, buttons 0/1" if get_task(task).is_scene else "m"
+    series = {f"episode {r['episode']} ({'success' if r['success'] else r['failure_level']})":
+              (list(range(1, len(r["distance_curve"]) + 1)), r["distance_curve"]) for r in records}
+    return line_chart(f"{task}: scored objects' distance to the goal ({unit}) per step", series)

@@ -15,6 +15,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data.play_suite import play_suite
 from worlddp.data.slots import run_slot_card
+from worlddp.data.storage import load_card
+from worlddp.data.trajectory_suite import check_held_out, trajectory_suite
 from worlddp.envs import get_task
 from worlddp.envs.suites import (
     DEFAULT_SUITE_SEED,
@@ -23,7 +25,7 @@ from worlddp.envs.suites import (
     load_suite,
 )
 from worlddp.eval.harness import Method
-from worlddp.planning import PlannerConfig, make_latent_env, make_planner, make_seeds
+from worlddp.planning import PlannerConfig, make_planner
 from worlddp.planning.models import TrainedWorldModel, load_world_model
 from worlddp.policy import ChunkExecutor, TrainedPolicy, load_trained_policy
 from worlddp.policy.hierarchical import (
@@ -33,6 +35,7 @@ from worlddp.policy.hierarchical import (
     HierarchicalPolicy,
     PlannedSubgoals,
     SubgoalScheduler,
+    scored_objects,
 )
 from worlddp.policy.mpc import RecedingChunkMPC
 from worlddp.train.baseline_stages import build_subgoal_model
@@ -45,17 +48,35 @@ def _check_task(task: str, trained_on: str, what: str) -> None:
 
 
 def episode_suite(cfg: DictConfig, task: str) -> EpisodeSuite:
-    """``suite``: ``test`` (the task's seeded 50-episode suite), ``play`` (a stored frame -> the frame
-    ``play_offset`` steps later, in held-out episodes of the policy's play data) or a manifest path;
-    its first ``episodes`` episodes."""
-    if cfg.suite == "test":
+    """``suite``: ``trajectory`` (the paper's protocol: frame -> the state ``trajectory_offset`` steps later
+    in held-out oracle play episodes), ``layout`` (the task's seeded random layouts), ``play`` (a stored
+    frame -> the frame ``play_offset`` steps later, in held-out episodes of the policy's play data) or a
+    manifest path; its first ``episodes`` episodes. A trajectory suite is refused when a training dataset
+    of the method shares its play seed."""
+    if cfg.suite == "trajectory":
+        suite = trajectory_suite(task, cfg.episodes, offset=cfg.trajectory_offset)
+    elif cfg.suite == "layout":
         suite = generate_suite(task, cfg.episodes, seed=DEFAULT_SUITE_SEED)  # the first episodes of the seeded suite
     elif cfg.suite == "play":
         data = run_config(cfg.policy_run or cfg.dynamics_run).data
         suite = play_suite(data, offset=cfg.play_offset, num_episodes=cfg.episodes, seed=cfg.seed)
     else:
         suite = load_suite(cfg.suite, task=task)
-    return EpisodeSuite(task=suite.task, seed=suite.seed, episodes=suite.episodes[: cfg.episodes], source=suite.source)
+    for run in (cfg.policy_run, cfg.dynamics_run):
+        if run is not None and suite.kind == "trajectory":
+            data = run_config(run).get("data")
+            if data is not None:
+                check_held_out(suite, load_card(data)["collection"], data)
+    return suite.head(cfg.episodes)
+
+
+def episode_budget(cfg: DictConfig, suite: EpisodeSuite) -> int:
+    """``budget``, else the trajectory suites' own (twice their offset), else the task's."""
+    if cfg.budget:
+        return int(cfg.budget)
+    if suite.kind == "trajectory":
+        return 2 * int(suite.provenance["offset"])
+    return get_task(suite.task).budget
 
 
 def _decoder(encoder):
@@ -79,6 +100,9 @@ def _policy(cfg: DictConfig) -> TrainedPolicy:
     trained = load_trained_policy(cfg.policy_run)
     _check_task(cfg.task, trained.task, "policy")
     return trained
+
+
+DEFAULT_REPLAN_EVERY = 10  # worlddp: DP actions played before a new chunk towards the same subgoal (closed loop)
 
 
 def _world_model(cfg: DictConfig, contact: bool = True) -> TrainedWorldModel:
@@ -125,26 +149,22 @@ def _planner_info(planner_cfg: PlannerConfig) -> dict:
     }
 
 
-def _latent_env(planner_cfg: PlannerConfig, wm: TrainedWorldModel, task: str, raw: bool = False):
-    return make_latent_env(
-        planner_cfg, wm.model.dynamics, len(get_task(task).objects), wm.contact_head, wm.contact_input,
-        raw_actions=wm.model.encoder if raw else None, object_tokens=wm.object_tokens,
-    )
-
-
 def worlddp_method(cfg: DictConfig) -> Method:
     trained, wm = _policy(cfg), _world_model(cfg)
     _same_states(wm, trained)
     planner_cfg = PlannerConfig.from_config(cfg.planner)
-    env = _latent_env(planner_cfg, wm, cfg.task)
+    env = wm.latent_env(planner_cfg)
     stages = _stages(cfg, wm)
-    steps = cfg.steps_per_subgoal or trained.policy.cfg.horizon
-    source = PlannedSubgoals(make_planner(planner_cfg, env), stages, make_seeds(planner_cfg, wm.model.encoder), len(get_task(cfg.task).objects))
-    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps, compile=cfg.compile)
-    policy = HierarchicalPolicy(SubgoalScheduler(source, trained.encoder, steps), executor)
+    steps = cfg.steps_per_subgoal or planner_cfg.gap
+    source = PlannedSubgoals(make_planner(planner_cfg, env), stages, wm.seeds(planner_cfg), len(get_task(cfg.task).objects), skip_placed=cfg.task == "cube-triple")
+    replan_every = cfg.replan_every or min(DEFAULT_REPLAN_EVERY, trained.policy.cfg.horizon)
+    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps, compile=cfg.compile)
+    scheduler = SubgoalScheduler(source, trained.encoder, steps, behind_ratio=cfg.behind_ratio, scored=scored_objects(cfg.task))
+    policy = HierarchicalPolicy(scheduler, executor)
     info = _label(cfg) | _planner_info(planner_cfg) | {
-        "steps_per_subgoal": steps, "stages": stages,
+        "gap": planner_cfg.gap, "steps_per_subgoal": steps, "replan_every": replan_every, "behind_ratio": cfg.behind_ratio, "stages": stages,
         "policy_horizon": trained.policy.cfg.horizon, "contact": wm.contact_head is not None, "object_states": wm.object_tokens,
+        "latent_prior": planner_cfg.prior,
     }
     return Method("worlddp", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info)
 
@@ -185,10 +205,10 @@ def mpc_method(cfg: DictConfig) -> Method:
     baseline = m.get("planner") is not None
     wm = _world_model(cfg, contact=not baseline)
     planner_cfg = _mpc_planner_config(cfg)
-    env = _latent_env(planner_cfg, wm, cfg.task, raw=True)
+    env = wm.latent_env(planner_cfg, raw_actions=True)
     budget = m.budget[cfg.task] if baseline else m.budget
     target = _stages(cfg, wm)[0]
-    seeds = make_seeds(planner_cfg, wm.model.encoder)
+    seeds = wm.seeds(planner_cfg)
     policy = RecedingChunkMPC(make_planner(planner_cfg, env), wm.state_encoder, target, m.execute, budget, seeds, len(get_task(cfg.task).objects))
     info = _label(cfg) | _planner_info(planner_cfg) | {
         "chunk": planner_cfg.gap, "execute": m.execute, "budget_chunks": budget, "target": target,

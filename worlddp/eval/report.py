@@ -4,13 +4,15 @@ paper's layout (one row per method, one column per task) with a bar chart."""
 from __future__ import annotations
 
 import json
+import statistics
 from pathlib import Path
 
 from worlddp.eval.figures import bar_chart
 
 SUMMARY_KEYS = (
     "success", "success_ogbench", "at_least_1_cubes", "at_least_2_cubes", "at_least_3_cubes", "success_button", "success_drawer",
-    "success_window", "button_press", "plans", "plan_seconds_median", "plan_seconds_max", "wall_seconds",
+    "success_window", "button_press", "success_any_step", "median_final_over_initial", "median_tracking_ratio", "median_plan_ratio",
+    "failures", "plans", "plan_seconds_median", "plan_seconds_max", "wall_seconds",
 )
 
 
@@ -18,12 +20,53 @@ def _fmt(value) -> str:
     return f"{value:.3f}" if isinstance(value, float) else str(value)
 
 
+def _distances(values: list[float]) -> str:
+    return " ".join(f"{v:.3f}" for v in values)
+
+
+def _median(values: list[float]) -> str:
+    return f"{statistics.median(values):.2f}" if values else "–"
+
+
+def episode_table(records: list[dict]) -> str:
+    """One row per episode: success, the scored objects' distances, tracking and plan ratios, failure level."""
+    lines = ["| episode | success | any step | initial | final | best | median tracking / move | median plan ratio | failed at |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in records:
+        tracking = [err / move for err, move in r.get("tracking", []) if move > 0]
+        cells = [
+            r["episode"], "yes" if r["success"] else "no", "yes" if r["success_any_step"] else "no", _distances(r["initial_distance"]),
+            _distances(r["final_distance"]), _distances(r["best_distance"]), _median(tracking), _median(r.get("plan_ratios", [])),
+            r.get("failure_level") or "–",
+        ]
+        lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def results_markdown(metrics: dict) -> str:
-    """One run: its settings and its scores."""
+    """One run: its settings, its scores and its episodes (distances of the scored objects to their goals:
+    ``objects``, metres; scene buttons 0/1)."""
     settings = {k: v for k, v in metrics.items() if k not in SUMMARY_KEYS and k != "per_episode"}
     lines = ["| setting | value |", "|---|---|", *[f"| {k} | {_fmt(v)} |" for k, v in settings.items()], ""]
     lines += ["| metric | value |", "|---|---|", *[f"| {k} | {_fmt(metrics[k])} |" for k in SUMMARY_KEYS if k in metrics], ""]
+    records = metrics.get("per_episode", [])
+    if records:
+        lines += [f"Episodes (distances of {', '.join(records[0]['objects'])} to the goal):", "", episode_table(records),
+                  "![distance to the goal per step](distance.png)", ""]
     return "\n".join(lines)
+
+
+def diagnostics_table(runs: list[dict]) -> str:
+    """Per run: success, success at any step, the median final / initial distance, the median tracking and
+    plan ratios and the failed episodes per level."""
+    lines = ["| run | suite | episodes | success | at any step | final / initial distance | tracking / move | plan ratio | failed at |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        cell = lambda key: "–" if r.get(key) is None else f"{r[key]:.2f}"  # noqa: E731
+        failures = ", ".join(f"{level} {n}" for level, n in (r.get("failures") or {}).items()) or "–"
+        lines.append(f"| {method_label(r)} | {r.get('suite_kind', '?')} | {r['episodes']} | {r['success']:.2f} | {cell('success_any_step')} | "
+                     f"{cell('median_final_over_initial')} | {cell('median_tracking_ratio')} | {cell('median_plan_ratio')} | {failures} |")
+    return "\n".join(lines) + "\n"
 
 
 BASELINE_NAMES = {"hecrl": "HECRL*", "mpc": "WorldDP w/o DP", "dinowm": "DINO-WM", "lewm": "LeWM"}
@@ -45,6 +88,12 @@ def method_label(metrics: dict) -> str:
     return BASELINE_NAMES.get(metrics["method"], metrics["method"])
 
 
+def column(metrics: dict) -> str:
+    """A run's column in the tables: its task, and its suite unless that is the paper's trajectory suite."""
+    kind = metrics.get("suite_kind", "trajectory")
+    return metrics["task"] if kind == "trajectory" else f"{metrics['task']} ({kind})"
+
+
 def gather(run_dirs: list[Path]) -> list[dict]:
     """The ``metrics.json`` of every run directory given (and of their subdirectories, e.g. a multirun)."""
     found = []
@@ -58,11 +107,11 @@ def gather(run_dirs: list[Path]) -> list[dict]:
 
 def comparison_table(runs: list[dict], key: str = "success") -> tuple[str, dict]:
     """Markdown table, success in % (rows: methods, columns: tasks), and {label: {task: value}}."""
-    tasks = sorted({r["task"] for r in runs})
+    tasks = sorted({column(r) for r in runs})
     table: dict[str, dict[str, float]] = {}
     rank = lambda r: ROW_ORDER.index(method_label(r)) if method_label(r) in ROW_ORDER else len(ROW_ORDER)  # noqa: E731
     for r in sorted(runs, key=rank):
-        table.setdefault(method_label(r), {})[r["task"]] = 100 * r[key]
+        table.setdefault(method_label(r), {})[column(r)] = 100 * r[key]
     lines = ["| method | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
     for label, row in table.items():
         lines.append(f"| {label} | " + " | ".join(f"{row[t]:.0f}" if t in row else "–" for t in tasks) + " |")

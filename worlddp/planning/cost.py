@@ -2,7 +2,7 @@
 
 C(s, c) = MSE(target object slots of s, the goal's) + lambda_plan * CE(c, c_ref), where c is the running
 maximum over the imagined trajectory of the contact head's per-object probabilities and c_ref the
-(multi-)hot reference of the target objects. Slots 0 and 1 are the robot and the background; object i
+one-hot reference of the target object to manipulate. Slots 0 and 1 are the robot and the background; object i
 is slot 2 + i. The CE is the per-object binary cross-entropy, averaged over objects: contact with the
 target is rewarded and contact with any other object penalised.
 """
@@ -66,37 +66,48 @@ class ObjectCentricCost(nn.Module):
 TargetChoice = str | int | Sequence[int]  # "all", "most_changed", "image", an object index or a list of them
 
 
-def most_changed_object(start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-    """Index of the object whose slot moves most between start and goal: (..., N, d) -> (...,) long."""
+def most_changed_object(start: torch.Tensor, goal: torch.Tensor, scored: Sequence[int] | None = None) -> torch.Tensor:
+    """Index of the object whose slot moves most between start and goal, among the ``scored`` objects
+    (default: all): (..., N, d) -> (...,) long."""
     delta = (goal - start)[..., FIRST_OBJECT_SLOT:, :].pow(2).sum(-1)  # (..., O)
+    if scored is not None:
+        allowed = torch.zeros(delta.shape[-1], dtype=torch.bool, device=delta.device)
+        allowed[list(scored)] = True
+        delta = delta.masked_fill(~allowed, -1.0)
     return delta.argmax(-1)
 
 
-def select_targets(start: torch.Tensor, goal: torch.Tensor, target: TargetChoice, num_objects: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def select_targets(
+    start: torch.Tensor, goal: torch.Tensor, target: TargetChoice, num_objects: int | None = None, scored: Sequence[int] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The cost's ``target_mask`` (..., N) and ``contact_ref`` (..., O) for start/goal states (..., N, d).
 
-    ``target``: ``"all"`` objects, ``"most_changed"`` (the object with the largest slot change, used for
-    scene-direct), an object index, a list of indices (e.g. the two buttons of scene-composite), or
-    ``"image"``: every token (robot and background slots too, or every patch of a patch state), the
-    paper's image-embedding cost ablation. ``num_objects`` (default N - 2) sizes the contact reference;
-    give it for states whose tokens are not robot, background and objects (patches: only ``"image"``).
+    ``target``: ``"all"`` objects, ``"most_changed"`` (the object with the largest slot change among the
+    ``scored`` ones, used for scene-direct), an object index, a list of indices (e.g. the two buttons of
+    scene-composite), or ``"image"``: every token (robot and background slots too, or every patch of a
+    patch state), the paper's image-embedding cost ablation. The contact reference is one-hot, as the
+    paper's: the target object farthest from its goal (the one to manipulate next). ``num_objects``
+    (default N - 2) sizes it; give it for states whose tokens are not robot, background and objects
+    (patches: only ``"image"``).
     """
     lead, n = start.shape[:-2], start.shape[-2]
     object_tokens = num_objects is None or num_objects == n - FIRST_OBJECT_SLOT
     num_objects = n - FIRST_OBJECT_SLOT if num_objects is None else num_objects
-    ref = torch.zeros(*lead, num_objects, device=start.device)
+    chosen = torch.zeros(*lead, num_objects, device=start.device)
     if target == "image":
-        return torch.ones(*lead, n, device=start.device), ref.fill_(1.0)
+        return torch.ones(*lead, n, device=start.device), chosen.fill_(1.0)
     if not object_tokens:
         raise ValueError(f"target={target!r} needs object slots, but these states have {n} tokens for {num_objects} objects (patches?): use target 'image'")
     if target == "all":
-        ref.fill_(1.0)
+        chosen.fill_(1.0)
     elif target == "most_changed":
-        ref.scatter_(-1, most_changed_object(start, goal).unsqueeze(-1), 1.0)
+        chosen.scatter_(-1, most_changed_object(start, goal, scored).unsqueeze(-1), 1.0)
     else:
-        chosen = [target] if isinstance(target, int) else list(target)
-        if isinstance(target, str) or not chosen or any(not 0 <= i < num_objects for i in chosen):
+        indices = [target] if isinstance(target, int) else list(target)
+        if isinstance(target, str) or not indices or any(not 0 <= i < num_objects for i in indices):
             raise ValueError(f"target={target!r}: use 'all', 'most_changed', 'image' or object indices in 0..{num_objects - 1}")
-        ref[..., chosen] = 1.0
-    mask = torch.cat([torch.zeros(*lead, FIRST_OBJECT_SLOT, device=start.device), ref], dim=-1)  # (..., N)
-    return mask, ref
+        chosen[..., indices] = 1.0
+    mask = torch.cat([torch.zeros(*lead, FIRST_OBJECT_SLOT, device=start.device), chosen], dim=-1)  # (..., N)
+    distance = (goal - start)[..., FIRST_OBJECT_SLOT:, :].pow(2).sum(-1).masked_fill(chosen == 0, -1.0)  # (..., O)
+    reference = torch.zeros_like(chosen).scatter_(-1, distance.argmax(-1, keepdim=True), 1.0)
+    return mask, reference

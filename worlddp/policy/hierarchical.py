@@ -19,7 +19,7 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.data import Unbounded
 from torchrl.envs import TensorDictPrimer
 
-from worlddp.envs import keys
+from worlddp.envs import get_task, keys
 from worlddp.modules.diffusion import DiffusionPolicy, policy_context
 from worlddp.planning import (
     INIT_MEANS,
@@ -28,6 +28,7 @@ from worlddp.planning import (
     planning_start,
     select_targets,
 )
+from worlddp.planning.cost import FIRST_OBJECT_SLOT, most_changed_object, object_slot_cost
 from worlddp.planning.seeds import KeypointSeeds
 from worlddp.policy.executor import (
     IS_INIT,
@@ -39,21 +40,46 @@ from worlddp.policy.executor import (
 )
 
 PLANNED = ("hl", "subgoals")  # (T, N, d): the imagined frames of the current plan
+PLAN_START = ("hl", "plan_start")  # (N, d): the observed slots the current plan started from
 SUBGOAL = ("hl", "subgoal")  # (N, d): the one being tracked
 INDEX = ("hl", "index")  # (1,): which subgoal; T = none left
 COUNT = ("hl", "count")  # (1,): env steps spent on it so far
-STAGE = ("hl", "stage")  # (1,): plans made this episode (the stage is STAGE mod the number of stages)
+STAGE = ("hl", "stage")  # (1,): the stage of the next plan (taken mod the number of stages)
 GOAL = ("hl", "goal_slots")  # (N, d): the final goal, encoded at the first step
+CHOSEN = ("hl", "chosen_object")  # (1,): "most_changed" resolved once per episode, from its start and goal frames
+START_DISTANCE = ("hl", "start_distance")  # (O,): each object slot's distance to the goal at the episode's start
 PLAN_SECONDS = ("hl", "plan_seconds")  # (1,): wall time of the plan made at this step (0: none), encoding included
 TARGET = ("hl", "target_mask")  # (N,): the slots the last plan's cost looked at
+TRACKING = ("hl", "tracking")  # (2,): at the step a subgoal's tracking ended, (observed slots' distance to it,
+#                                the distance of the move it asked for); zeros elsewhere
+PLAN_RATIO = ("hl", "plan_ratio")  # (1,): at a planning step, the plan's last imagined frame's target-slot cost / the
+#                                    observed frame's (below 1: the plan nears the goal in imagination); 0 elsewhere
 NEVER = 2**31  # a DP step count that forces a new chunk
 
 DEFAULT_STAGES = {
     "cube-single": ["all"],
     "cube-triple": [0, 1, 2],  # one cube per stage, in this order
-    "scene-direct": ["most_changed"],  # the one object whose slot differs most from the goal's
+    "scene-direct": ["most_changed"],  # the one scored object whose slot differs most from the goal's
     "scene-composite": [[1, 2], [3, 4]],  # buttons first, then drawer and window
 }
+PLACED_RATIO = 0.1  # skip_placed: an object is placed when its slot is this close to the goal's, relative to
+#                     the largest object distance at the episode's start
+
+
+def scored_objects(task: str) -> list[int]:
+    """The objects the task's success criterion looks at (the scene's cube is not scored)."""
+    spec = get_task(task)
+    return [i for i, name in enumerate(spec.objects) if not (spec.is_scene and name.startswith("cube"))]
+
+
+def object_distances(slots: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """(..., N, d) -> (..., O): each object slot's mean squared distance to the goal's."""
+    return (slots - goal)[..., FIRST_OBJECT_SLOT:, :].pow(2).mean(-1)
+
+
+def slot_distance(slots: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """(..., N, d) -> (...): mean squared distance over every slot."""
+    return (slots - goal).pow(2).mean((-1, -2))
 
 
 class PlannedSubgoals(nn.Module):
@@ -62,28 +88,49 @@ class PlannedSubgoals(nn.Module):
 
     Args:
         planner: a ``SamplingPlanner`` on a ``LatentEnv`` with one frame of history.
-        stages: per stage, the cost's target.
+        stages: per stage, the cost's target; "most_changed" is the object chosen once per episode.
         seeds: optional keypoint seeds for the particle filter (read ``ee_pos``).
         num_objects: the task's objects (needed for states without object slots: patches).
+        skip_placed: stages whose target objects are already placed are skipped (cube-triple).
     """
 
-    def __init__(self, planner: SamplingPlanner, stages: list, seeds: KeypointSeeds | None = None, num_objects: int | None = None):
+    def __init__(self, planner: SamplingPlanner, stages: list, seeds: KeypointSeeds | None = None, num_objects: int | None = None,
+                 skip_placed: bool = False):
         super().__init__()
         if planner.env.observation_spec["slot_history"].shape[0] != 1:
             raise ValueError("the hierarchical policy plans from the current frame only: build the latent env with history=1")
         if not stages:
             raise ValueError("stages must list at least one target")
         self.planner, self.seeds, self.stages, self.num_objects = planner, seeds, list(stages), num_objects
-        self.horizon = planner.planning_horizon
+        self.horizon, self.skip_placed = planner.planning_horizon, skip_placed
 
-    def forward(self, slots, goal, stage, ee_pos, ee_vel) -> tuple[torch.Tensor, torch.Tensor]:
-        """Subgoals (R, T, N, d) and target masks (R, N) for R rows at their stages (R,)."""
-        targets = [select_targets(slots[i], goal[i], self.stages[int(stage[i]) % len(self.stages)], self.num_objects) for i in range(len(slots))]
+    def _target(self, stage: int, chosen: int):
+        target = self.stages[stage % len(self.stages)]
+        return chosen if target == "most_changed" else target
+
+    def _next_unplaced(self, stage: int, slots, goal, chosen: int, start_distance) -> int:
+        """The first stage from ``stage`` on whose target objects are not all placed (``stage`` if all are)."""
+        placed = object_distances(slots, goal) <= PLACED_RATIO * start_distance.max().clamp(min=1e-12)  # (O,)
+        for offset in range(len(self.stages)):
+            target = self._target(stage + offset, chosen)
+            indices = range(len(placed)) if target == "all" else [target] if isinstance(target, int) else list(target)
+            if not all(bool(placed[i]) for i in indices):
+                return stage + offset
+        return stage
+
+    def forward(self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Subgoals (R, T, N, d), target masks (R, N) and the stages planned for (R,) of R rows at their
+        next stages (R,), with the episode's chosen object (R,) and start distances (R, O)."""
+        stage = stage.clone()
+        if self.skip_placed:
+            for i in range(len(slots)):
+                stage[i] = self._next_unplaced(int(stage[i]), slots[i], goal[i], int(chosen[i]), start_distance[i])
+        targets = [select_targets(slots[i], goal[i], self._target(int(stage[i]), int(chosen[i])), self.num_objects) for i in range(len(slots))]
         mask, ref = torch.stack([t[0] for t in targets]), torch.stack([t[1] for t in targets])
         start = planning_start(slots[:, None], goal, mask, ref)
         if self.seeds is not None:
             start.set(INIT_MEANS, self.seeds(ee_pos))
-        return self.planner(start)[SUBGOALS], mask
+        return self.planner(start)[SUBGOALS], mask, stage
 
 
 class GeneratedSubgoals(nn.Module):
@@ -96,64 +143,101 @@ class GeneratedSubgoals(nn.Module):
         super().__init__()
         self.generator, self.inference_steps = generator.eval(), inference_steps
 
-    def forward(self, slots, goal, stage, ee_pos, ee_vel) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         subgoal = self.generator.sample(policy_context(slots, goal, ee_pos, ee_vel), self.inference_steps)  # (R, N, d)
-        return subgoal[:, None], torch.ones(slots.shape[:-1], device=slots.device)
+        return subgoal[:, None], torch.ones(slots.shape[:-1], device=slots.device), stage
 
 
 class SubgoalScheduler(TensorDictModuleBase):
     """Asks its subgoal source for new subgoals when they run out and exposes the current one at
-    ``("hl", "subgoal")``.
+    ``("hl", "subgoal")``; each subgoal is tracked for ``steps_per_subgoal`` env steps.
+
+    When a subgoal's tracking ends, the observation is encoded and its distance to that subgoal is
+    written at ``("hl", "tracking")`` beside the distance of the move the subgoal asked for (from the
+    plan's start or the previous subgoal). With ``behind_ratio``, tracking that ended farther than
+    ``behind_ratio`` x that move from its subgoal makes the policy replan from this observation instead
+    of chasing the plan's later subgoals.
 
     Args:
         source: ``PlannedSubgoals`` (WorldDP) or ``GeneratedSubgoals`` (HECRL*).
         encoder: images -> slots.
         steps_per_subgoal: env steps each subgoal is tracked.
+        behind_ratio: see above (None: never replan early).
+        scored: the objects "most_changed" may choose (default: all).
     """
 
-    def __init__(self, source: nn.Module, encoder: nn.Module, steps_per_subgoal: int):
+    def __init__(self, source: nn.Module, encoder: nn.Module, steps_per_subgoal: int, behind_ratio: float | None = None,
+                 scored: list[int] | None = None):
         super().__init__()
         if steps_per_subgoal < 1:
             raise ValueError(f"steps_per_subgoal={steps_per_subgoal} must be >= 1")
+        if behind_ratio is not None and not behind_ratio > 0:
+            raise ValueError(f"behind_ratio={behind_ratio} must be > 0 (or null: never replan early)")
         self.source, self.encoder = source, encoder.eval()
-        self.steps_per_subgoal, self.horizon = int(steps_per_subgoal), source.horizon
-        self.in_keys = [keys.PIXELS, keys.GOAL_PIXELS, keys.EE_POS, keys.EE_VEL, IS_INIT, PLANNED, INDEX, COUNT, STAGE, GOAL, TARGET, STEP]
-        self.out_keys = [PLANNED, SUBGOAL, INDEX, COUNT, STAGE, GOAL, TARGET, PLAN_SECONDS, STEP]
+        self.steps_per_subgoal, self.horizon, self.behind_ratio, self.scored = int(steps_per_subgoal), source.horizon, behind_ratio, scored
+        self.in_keys = [keys.PIXELS, keys.GOAL_PIXELS, keys.EE_POS, keys.EE_VEL, IS_INIT, PLANNED, PLAN_START, INDEX, COUNT, STAGE, GOAL,
+                        CHOSEN, START_DISTANCE, TARGET, STEP]
+        self.out_keys = [PLANNED, PLAN_START, SUBGOAL, INDEX, COUNT, STAGE, GOAL, CHOSEN, START_DISTANCE, TARGET, PLAN_SECONDS, TRACKING,
+                         PLAN_RATIO, STEP]
 
     def specs(self) -> dict:
         n, d = self.encoder.slot_shape
         long = dict(dtype=torch.int64)
         return {
-            PLANNED: Unbounded((self.horizon, n, d)), SUBGOAL: Unbounded((n, d)), GOAL: Unbounded((n, d)),
-            INDEX: Unbounded((1,), **long), COUNT: Unbounded((1,), **long), STAGE: Unbounded((1,), **long),
-            PLAN_SECONDS: Unbounded((1,)), TARGET: Unbounded((n,)),
+            PLANNED: Unbounded((self.horizon, n, d)), PLAN_START: Unbounded((n, d)), SUBGOAL: Unbounded((n, d)), GOAL: Unbounded((n, d)),
+            INDEX: Unbounded((1,), **long), COUNT: Unbounded((1,), **long), STAGE: Unbounded((1,), **long), CHOSEN: Unbounded((1,), **long),
+            START_DISTANCE: Unbounded((n - FIRST_OBJECT_SLOT,)), PLAN_SECONDS: Unbounded((1,)), TARGET: Unbounded((n,)),
+            TRACKING: Unbounded((2,)), PLAN_RATIO: Unbounded((1,)),
         }
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         flat = flat_reader(tensordict)
         init = flat(IS_INIT).squeeze(-1)
-        planned, goal, target = flat(PLANNED).clone(), flat(GOAL).clone(), flat(TARGET).clone()
-        index, count, stage = flat(INDEX).clone(), flat(COUNT).clone(), flat(STAGE).clone()
+        planned, plan_start, goal, target = flat(PLANNED).clone(), flat(PLAN_START).clone(), flat(GOAL).clone(), flat(TARGET).clone()
+        index, count, stage, chosen = flat(INDEX).clone(), flat(COUNT).clone(), flat(STAGE).clone(), flat(CHOSEN).clone()
+        start_distance = flat(START_DISTANCE).clone()
+        rows_all = torch.arange(len(init), device=goal.device)
+        tracking = torch.zeros(len(init), 2, device=goal.device)
+        began = synced_clock(goal.device)
+        observe = init | (count.squeeze(-1) == 0)  # a new episode, or a subgoal's tracking just ended
+        slots = torch.zeros_like(goal)
+        if observe.any():
+            slots[observe] = self.encoder(flat(keys.PIXELS)[observe])
         if init.any():
             goal[init] = self.encoder(flat(keys.GOAL_PIXELS)[init])
+            chosen[init] = most_changed_object(slots[init], goal[init], self.scored).unsqueeze(-1)
+            start_distance[init] = object_distances(slots[init], goal[init])
             index[init], count[init], stage[init] = self.horizon, 0, 0
-        seconds = torch.zeros(len(init), 1, device=goal.device)
+        ended = observe & ~init
+        if ended.any():
+            done = index[ended].squeeze(-1) - 1  # the subgoal whose tracking ended
+            reached = planned[rows_all[ended], done]
+            before = torch.where((done == 0)[:, None, None], plan_start[ended], planned[rows_all[ended], (done - 1).clamp(min=0)])
+            tracking[ended] = torch.stack([slot_distance(slots[ended], reached), slot_distance(before, reached)], dim=-1)
+            if self.behind_ratio is not None:
+                behind = tracking[:, 0] > self.behind_ratio * tracking[:, 1]
+                index[ended & behind] = self.horizon
+        seconds, plan_ratio = torch.zeros(len(init), 1, device=goal.device), torch.zeros(len(init), 1, device=goal.device)
         need = index.squeeze(-1) >= self.horizon
         if need.any():
             rows = need.nonzero().squeeze(-1)
-            began = synced_clock(goal.device)
-            slots = self.encoder(flat(keys.PIXELS)[rows])
-            planned[rows], target[rows] = self.source(slots, goal[rows], stage[rows].squeeze(-1), flat(keys.EE_POS)[rows], flat(keys.EE_VEL)[rows])
+            planned[rows], target[rows], planned_stage = self.source(
+                slots[rows], goal[rows], stage[rows].squeeze(-1), flat(keys.EE_POS)[rows], flat(keys.EE_VEL)[rows], chosen[rows].squeeze(-1),
+                start_distance[rows],
+            )
             seconds[rows] = synced_clock(goal.device) - began
-            index[rows], count[rows], stage[rows] = 0, 0, stage[rows] + 1
-        current = planned[torch.arange(len(index), device=index.device), index.squeeze(-1)]  # (B, N, d)
+            observed = object_slot_cost(slots[rows], goal[rows], target[rows]).clamp(min=1e-12)
+            plan_ratio[rows] = object_slot_cost(planned[rows, -1], goal[rows], target[rows]) / observed
+            plan_start[rows], index[rows], count[rows], stage[rows] = slots[rows], 0, 0, planned_stage.unsqueeze(-1) + 1
+        current = planned[rows_all, index.squeeze(-1)]  # (B, N, d)
         dp_step = torch.where(count == 0, torch.full_like(count, NEVER), flat(STEP))  # a new subgoal: a new chunk
         count = count + 1
         advance = count >= self.steps_per_subgoal
         index, count = torch.where(advance, index + 1, index), torch.where(advance, torch.zeros_like(count), count)
-        write_flat(tensordict, {PLANNED: planned, SUBGOAL: current, INDEX: index, COUNT: count, STAGE: stage, GOAL: goal,
-                                TARGET: target, PLAN_SECONDS: seconds, STEP: dp_step})
+        write_flat(tensordict, {PLANNED: planned, PLAN_START: plan_start, SUBGOAL: current, INDEX: index, COUNT: count, STAGE: stage,
+                                GOAL: goal, CHOSEN: chosen, START_DISTANCE: start_distance, TARGET: target, PLAN_SECONDS: seconds,
+                                TRACKING: tracking, PLAN_RATIO: plan_ratio, STEP: dp_step})
         return tensordict
 
 
