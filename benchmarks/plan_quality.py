@@ -27,6 +27,7 @@ from worlddp.eval.planning import plan_latent_distance
 from worlddp.modules.oce import SLOTS
 from worlddp.pipeline_dry_run import composed
 from worlddp.planning import INIT_MEANS, PLAN, PLAN_COST, PlannerConfig, make_planner, planning_start, select_targets
+from worlddp.planning.cost import object_slot_cost
 from worlddp.planning.models import load_world_model
 
 VARIANTS = {  # name: (planner, search inside the latent prior)
@@ -53,7 +54,7 @@ def main(argv: list[str]) -> None:
     prior = wm.latent_prior(base.gap)
     print(f"{wm.data}: {pairs} held-out pairs {span} steps apart, T={base.planning_horizon} Q={base.num_candidates} M={base.top_k} "
           f"L={base.optim_steps} sigma={base.sigma}, {torch.get_num_threads()} thread(s)")
-    results = {}
+    results, start_costs = {}, []
     for name, (planner_name, use_prior) in VARIANTS.items():
         planner_cfg = replace(base, name=planner_name, prior=use_prior)
         planner, seeds = make_planner(planner_cfg, wm.latent_env(planner_cfg)), wm.seeds(planner_cfg)
@@ -61,7 +62,9 @@ def main(argv: list[str]) -> None:
         for k, (episode, step) in enumerate(starts):
             rows = data.gather(torch.tensor([episode * data.episode_len + step, episode * data.episode_len + step + span]))
             slots, goal = rows[SLOTS][:1, None], rows[SLOTS][1:]
-            start = planning_start(slots, goal, *select_targets(slots[:, -1], goal, "all"))
+            mask, reference = select_targets(slots[:, -1], goal, "all")
+            start = planning_start(slots, goal, mask, reference)
+            start_costs.append(object_slot_cost(slots[:, -1], goal, mask).item())
             torch.manual_seed(k)
             if seeds is not None:
                 start.set(INIT_MEANS, seeds(rows[keys.EE_POS][:1]))
@@ -70,6 +73,7 @@ def main(argv: list[str]) -> None:
             distances.append(plan_latent_distance(out[PLAN], prior)["plan_latent_distance_ratio"])
         results[name] = (statistics.mean(costs), statistics.median(distances))
     reference = results["CEM, prior"][0]
+    print(f"mean target-slot distance of the start frames to their goals: {statistics.mean(start_costs):.3e}")
     print("| planner | mean plan cost | / CEM with prior | plan latents' distance to real ones (x typical) |")
     print("|---|---|---|---|")
     for name, (cost, distance) in results.items():

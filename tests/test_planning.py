@@ -106,7 +106,7 @@ def test_cem_and_mppi_take_the_same_steps_as_torchrls_planners():
         torch.manual_seed(5)
         expected = TorchRLMPPI(env, ReturnAsAdvantage(), 2.0, 3, 4, 32, 5)(start.clone())["action"]
         torch.manual_seed(5)
-        assert torch.allclose(MPPIPlanner(env, 3, 4, 32, 5, temperature=2.0)(start.clone())["action"], expected, atol=1e-5)
+        assert torch.allclose(MPPIPlanner(env, 3, 4, 32, 5, temperature=2.0, standardize=False)(start.clone())["action"], expected, atol=1e-5)
 
 
 @pytest.mark.parametrize("name", ["pf", "cem", "mppi"])
@@ -212,13 +212,14 @@ def test_plan_recipe_swaps_the_planner_by_config(tiny_runs, tmp_path):
 
     result = run_script(  # one Hydra multirun over the three planners
         "recipes/plan.py", "-m", f"dynamics_run={tiny_runs.dynamics}", f"contact_run={tiny_runs.contact}", "planner=pf,cem,mppi",
-        "planner.num_candidates=16", "planner.optim_steps=2", "offset=6", f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${planner.name}",
+        "planner.num_candidates=16", "planner.optim_steps=2", "planner.gap=2", "offset=6", f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${planner.name}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
     for name in ("pf", "cem", "mppi"):
         metrics = json.loads((tmp_path / name / "plan.json").read_text())
         assert metrics["planner"] == name and metrics["num_candidates"] == 16 and metrics["planning_horizon"] == 3
         assert metrics["plan_seconds"] > 0 and metrics["plan_cost"] == metrics["plan_cost"]  # timed, not nan
+        assert metrics["plan_latent_distance_ratio"] > 0, "how far the plan's latents lie from real play chunks' latents"
         assert (tmp_path / name / "plan.png").stat().st_size > 1000
     wrong = run_script("recipes/plan.py", f"dynamics_run={tiny_runs.dynamics}", "task=cube-triple", f"hydra.run.dir={tmp_path / 'x'}")
     assert wrong.returncode != 0 and "pass task=cube-single" in wrong.stderr

@@ -3,4 +3,4 @@ defaults:
   - pf
   - _self_
 name: mppi
-temperature: 1.0     # weights exp(temperature * return) over the top-k
+temperature: 0.5     # weights exp(temperature * advantage) over the top-k, the advantage the standardised elite return

@@ -16,8 +16,10 @@ gap: 33              # env steps per latent action (not in the paper): T x gap m
                      # training windows (100 steps: 3 x 33 = 99), checked when the planner is built
 history: 1           # frames of slot history in the latent state
 keep_means: true     # the particles are candidates of the next step too (pseudo-code: false)
+anneal: 0.1          # the last iteration's sigma as a fraction of the first, geometric (1: the paper's constant sigma);
+                     # a constant sigma cannot refine a plan (benchmarks/planners_quadratic.py)
 seeds: true          # keypoint seeds through the action encoder (false: the prior's mean)
 prior: true          # search where the latents of real play chunks of gap steps live (sigma in units of their spread)
-temperature: 1.0     # unused by the PF
+temperature: 0.5     # MPPI (unused by the PF)
 compile: false       # torch.compile the CDiT step (benchmarks/planning.py --compile)
 bf16: false          # bfloat16 autocast of the CDiT step (states and costs stay float32)

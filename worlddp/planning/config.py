@@ -3,6 +3,7 @@ env, the planner and its seeds from it."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 from omegaconf import DictConfig, OmegaConf
@@ -32,6 +33,7 @@ class PlannerConfig:
     planning_horizon: int = 3  # T
     num_candidates: int = 600  # Q
     sigma: float = 1.0  # PF sampling std around each particle
+    anneal: float = 0.1  # PF: the last iteration's sigma / the first's, geometric (1: the paper's constant sigma)
     top_k: int = 10  # M
     optim_steps: int = 20  # L
     lambda_plan: float = 0.1  # weight of the contact cross-entropy
@@ -40,7 +42,7 @@ class PlannerConfig:
     keep_means: bool = True  # PF: the particles are candidates of the next step too
     seeds: bool = True  # PF: keypoint seeds through the action encoder (else the prior's mean)
     prior: bool = True  # search where the latents of real play chunks live (worlddp.planning.prior)
-    temperature: float = 1.0  # MPPI
+    temperature: float = 0.5  # MPPI, on the standardised elite returns
     compile: bool = False  # torch.compile the CDiT step of the latent env
     bf16: bool = False  # bfloat16 autocast of the CDiT step
 
@@ -51,6 +53,12 @@ class PlannerConfig:
             raise ValueError(f"planner top_k={self.top_k} must be in 1..num_candidates={self.num_candidates}")
         if self.gap < 1 or self.planning_horizon < 1 or self.optim_steps < 1:
             raise ValueError(f"planner gap, planning_horizon and optim_steps must be >= 1 (got {self.gap}, {self.planning_horizon}, {self.optim_steps})")
+        if not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise ValueError(f"planner.sigma={self.sigma} must be a positive finite number")
+        if not 0 < self.anneal <= 1:
+            raise ValueError(f"planner.anneal={self.anneal} must be in (0, 1] (1: a constant sigma)")
+        if self.name in ("cem", "mppi") and self.top_k < 2:
+            raise ValueError(f"planner top_k={self.top_k}: {self.name} refits a std to its elites and needs top_k >= 2")
 
     @classmethod
     def from_config(cls, cfg: DictConfig | dict) -> PlannerConfig:
@@ -103,7 +111,7 @@ def make_latent_env(
 def make_planner(cfg: PlannerConfig, env: LatentEnv) -> SamplingPlanner:
     budget = dict(planning_horizon=cfg.planning_horizon, optim_steps=cfg.optim_steps, num_candidates=cfg.num_candidates, top_k=cfg.top_k)
     if cfg.name == "pf":
-        return ParticleFilterPlanner(env, sigma=cfg.sigma, keep_means=cfg.keep_means, **budget)
+        return ParticleFilterPlanner(env, sigma=cfg.sigma, keep_means=cfg.keep_means, anneal=cfg.anneal, **budget)
     if cfg.name == "cem":
         return CEMPlanner(env, **budget)
     return MPPIPlanner(env, temperature=cfg.temperature, **budget)

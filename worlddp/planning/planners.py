@@ -16,6 +16,8 @@ the planners start at zero with unit spread, as TorchRL's.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict import NestedKey, TensorDictBase
 from torchrl.envs import EnvBase
@@ -114,17 +116,20 @@ class SamplingPlanner(MPCPlannerBase):
 
     @staticmethod
     def _chosen(returns: torch.Tensor, actions: torch.Tensor, rollout: TensorDictBase) -> dict[str, torch.Tensor]:
-        """Plan, subgoals and cost of the highest-return candidate of ``actions`` (*B, K, T, A)."""
+        """Plan of the highest-return candidate of ``actions`` (*B, K, T, A), and its subgoals and terminal cost
+        where the env provides them (``slot_history`` and ``cost``: the ``LatentEnv``)."""
         best = returns.argmax(-1, keepdim=True)  # (*B, 1)
 
         def pick(x: torch.Tensor) -> torch.Tensor:  # (*B, K, ...) -> (*B, ...)
             return take(x, best).squeeze(best.dim() - 1)
 
-        return {
-            PLAN: pick(actions),
-            SUBGOALS: pick(rollout["next", HISTORY][..., -1, :, :]),  # (*B, T, N, d)
-            PLAN_COST: pick(rollout["next", COST][..., -1, :]),  # (*B, 1)
-        }
+        chosen = {PLAN: pick(actions)}
+        imagined = rollout.get("next").keys()
+        if HISTORY in imagined:  # a latent env of slot histories: its imagined frames are the subgoals
+            chosen[SUBGOALS] = pick(rollout["next", HISTORY][..., -1, :, :])  # (*B, T, N, d)
+        if COST in imagined:
+            chosen[PLAN_COST] = pick(rollout["next", COST][..., -1, :])  # (*B, 1)
+        return chosen
 
 
 class ParticleFilterPlanner(SamplingPlanner):
@@ -147,11 +152,17 @@ class ParticleFilterPlanner(SamplingPlanner):
         sigma: float = 1.0,
         keep_means: bool = True,
         init_means_key: NestedKey = INIT_MEANS,
+        anneal: float = 1.0,
         **kwargs,
     ):
-        """``kwargs``: ``reward_key`` and ``action_key``, as TorchRL's planners."""
+        """``anneal``: the last iteration's sigma as a fraction of the first, geometric in between (1: the
+        paper's constant sigma). ``kwargs``: ``reward_key`` and ``action_key``, as TorchRL's planners."""
         super().__init__(env, planning_horizon, optim_steps, num_candidates, top_k, **kwargs)
-        self.sigma, self.keep_means, self.init_means_key = float(sigma), keep_means, init_means_key
+        if not (math.isfinite(sigma) and sigma > 0):
+            raise ValueError(f"sigma={sigma} must be a positive finite number (the particles' sampling std)")
+        if not 0 < anneal <= 1:
+            raise ValueError(f"anneal={anneal} must be in (0, 1]: the last iteration's sigma as a fraction of the first")
+        self.sigma, self.keep_means, self.init_means_key, self.anneal = float(sigma), keep_means, init_means_key, float(anneal)
         self.in_keys = [*self.in_keys, init_means_key]
         self.out_keys = [*self.out_keys, PARTICLES]
 
@@ -169,9 +180,10 @@ class ParticleFilterPlanner(SamplingPlanner):
     def search(self, tensordict):
         means = self.initial_means(tensordict)  # (*B, M', T, A)
         spread = self.sigma * self.prior_moments(self.action_spec.shape)[1]  # (A,)
-        for _ in range(self.optim_steps):
+        decay = self.anneal ** (1 / max(1, self.optim_steps - 1))
+        for step in range(self.optim_steps):
             owner = torch.arange(self.num_candidates, device=means.device) % means.shape[-3]  # candidate -> its mean
-            candidates = means[..., owner, :, :] + spread * torch.randn(
+            candidates = means[..., owner, :, :] + spread * decay**step * torch.randn(
                 *means.shape[:-3], self.num_candidates, *means.shape[-2:], device=means.device
             )  # (*B, Q, T, A)
             if self.keep_means:
@@ -188,6 +200,11 @@ class CEMPlanner(SamplingPlanner):
     """The cross-entropy method as ``torchrl.modules.CEMPlanner`` (elite mean/std refit; on an env without
     a latent prior exactly TorchRL's: zero mean, unit std, the same random draws for the same seed),
     returning the final mean as the plan. One extra rollout of that mean gives its subgoals and cost."""
+
+    def __init__(self, env, planning_horizon, optim_steps, num_candidates, top_k, **kwargs):
+        if top_k < 2:
+            raise ValueError(f"top_k={top_k}: {type(self).__name__} refits a std to its elites and needs at least 2 (one elite's std is NaN)")
+        super().__init__(env, planning_horizon, optim_steps, num_candidates, top_k, **kwargs)
 
     def search(self, tensordict):
         shape = (*tensordict.batch_size, 1, self.planning_horizon, *self.action_spec.shape)
@@ -208,15 +225,20 @@ class CEMPlanner(SamplingPlanner):
 
 class MPPIPlanner(CEMPlanner):
     """MPPI as ``torchrl.modules.MPPIPlanner`` with the return as advantage: the top-k candidates are
-    averaged with weights exp(temperature * return) for the new mean and std."""
+    averaged with weights exp(temperature * advantage) for the new mean and std. With ``standardize``
+    (default) the advantage is the elites' return standardised over the elites, so the temperature does
+    not depend on the scale of the reward (TorchRL's: the raw return, ``standardize=False``)."""
 
-    def __init__(self, env, planning_horizon, optim_steps, num_candidates, top_k, temperature: float = 1.0, **kwargs):
+    def __init__(self, env, planning_horizon, optim_steps, num_candidates, top_k, temperature: float = 0.5, standardize: bool = True, **kwargs):
         super().__init__(env, planning_horizon, optim_steps, num_candidates, top_k, **kwargs)
-        self.temperature = float(temperature)
+        self.temperature, self.standardize = float(temperature), standardize
 
     def refit(self, returns, candidates, top):
         elites = take(candidates, top)
-        logits = self.temperature * returns.gather(-1, top)  # (*B, k)
+        advantage = returns.gather(-1, top)  # (*B, k)
+        if self.standardize:
+            advantage = (advantage - advantage.mean(-1, keepdim=True)) / advantage.std(-1, keepdim=True).clamp(min=1e-12)
+        logits = self.temperature * advantage
         weights = torch.softmax(logits, dim=-1)[..., None, None]  # (*B, k, 1, 1)
         mean = (weights * elites).sum(-3, keepdim=True)
         std = (weights * (elites - mean).pow(2)).sum(-3, keepdim=True).sqrt()

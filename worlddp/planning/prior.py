@@ -49,8 +49,11 @@ class LatentPrior:
         return torch.cdist(flat, real).min(-1).values.reshape(latents.shape[:-1])
 
     def typical_distance(self) -> float:
-        """The median distance of a real latent to its nearest other real latent (the scale of the above)."""
-        real = (self.latents - self.mean) / self.std
+        """The median distance of a real latent to its nearest other distinct real latent (the scale of the
+        above; chunks drawn twice count once)."""
+        real = ((self.latents - self.mean) / self.std).unique(dim=0)
+        if len(real) < 2:
+            raise ValueError("the prior holds fewer than two distinct latents: collect more play data")
         distances = torch.cdist(real, real)
         distances.fill_diagonal_(float("inf"))
         return float(distances.min(-1).values.median())
