@@ -69,7 +69,7 @@ def tiny_runs(tmp_path_factory) -> TinyRuns:
     (name,) = [p.name for p in (root / SLOT_DIR).iterdir()]
     small = ["batch_size=4", "train.steps=4", "train.eval_every=2", "train.log_every=1", "threads=1"]
     check(run_script(
-        "recipes/train.py", "stage=dynamics", f"data={root}", f"slots={name}", *small, "dynamics.depth=2",
+        "recipes/train.py", "stage=dynamics", f"data={root}", f"slots={name}", *small, "dynamics.depth=2", "dynamics.window=12",
         "action_encoder.hidden=32", "action_encoder.depth=1", "action_encoder.heads=2", f"hydra.run.dir={tmp / 'dyn'}",
     ))
     check(run_script("recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", *small, f"hydra.run.dir={tmp / 'contact'}"))

@@ -206,11 +206,12 @@ def test_the_training_recipes_write_metrics_checkpoints_logs_and_pictures(tiny_r
     assert from_reconstruction.returncode == 0, from_reconstruction.stderr[-2000:]
     evaluated = run_script(
         "recipes/evaluate_wm.py", f"dynamics_run={runs.dynamics}", f"contact_run={runs.contact}",
-        "batch_size=4", f"hydra.run.dir={tmp / 'wm'}",
+        "batch_size=4", "planner_gap=2", "planner_horizon=3", f"hydra.run.dir={tmp / 'wm'}",
     )
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
     metrics = json.loads((tmp / "wm" / "metrics.json").read_text())
     assert {"error_ratio_1", "error_ratio_4", "auroc_cube"} <= set(metrics)
+    assert {"planner_ratio_3", "planner_object_ratio_1", "planner_object_ratio_3"} <= set(metrics), "the planner's own moves"
     assert (tmp / "wm" / "rollout.png").stat().st_size > 1000
 
 

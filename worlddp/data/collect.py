@@ -8,6 +8,7 @@ extra work a pass needs to keep workers in step runs on throwaway padding ids.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
@@ -54,6 +55,8 @@ class CollectionConfig:
             raise ValueError(f"episodes={self.episodes} and episode_len={self.episode_len} must be >= 1 and >= 2")
         if self.oracle not in ORACLE_KINDS:
             raise ValueError(f"oracle={self.oracle!r} is not one of {ORACLE_KINDS}")
+        if not (math.isfinite(self.noise) and self.noise >= 0):
+            raise ValueError(f"noise={self.noise} must be a finite number >= 0 (the oracles' noise level; OGBench uses 0.1)")
 
 
 def scene_episode_is_healthy(cube_pos: torch.Tensor) -> bool:

@@ -152,6 +152,8 @@ class PlayData:
         )
 
     def _buffer(self, sampler, batch_size: int, *transforms: Transform) -> ReplayBuffer:
+        if batch_size < 1:
+            raise ValueError(f"batch_size={batch_size} must be at least 1")
         # Transforms that regroup rows (windows, pairs) change the batch shape, which TensorDictReplayBuffer's
         # per-row metadata cannot follow: those buffers are plain ReplayBuffers over the same storage.
         kind = ReplayBuffer if transforms else TensorDictReplayBuffer
@@ -171,6 +173,9 @@ class PlayData:
     ) -> ReplayBuffer:
         """``batch_size`` windows of ``n_frames`` increasing frames within ``window`` steps (or every
         ``stride`` steps): (B, n) samples."""
+        if stride is None and window > self.episode_len:
+            raise ValueError(f"dynamics window={window} steps is longer than the episodes of {self.root} ({self.episode_len} steps): "
+                             f"pass dynamics.window <= {self.episode_len} or collect longer episodes (episode_len=)")
         sampler = DynamicsWindowSampler(self.slots(split), self.episode_len, n_frames, window, stride)
         max_len = stride if stride is not None else min(window, self.episode_len) - 1
         chunks = _DynamicsChunks(self._columns.get(dk.ACTION), n_frames, max_len)
@@ -178,6 +183,9 @@ class PlayData:
 
     def policy_pairs(self, batch_size: int, split: str = "train", horizon: int = 40) -> ReplayBuffer:
         """``batch_size`` (current, goal within ``horizon`` steps) pairs with the action chunk: (B,) samples."""
+        if horizon >= self.episode_len:
+            raise ValueError(f"policy horizon={horizon} needs episodes longer than {horizon} steps, but {self.root} has {self.episode_len}: "
+                             f"pass policy.horizon < {self.episode_len} or collect longer episodes (episode_len=)")
         sampler = PolicyPairSampler(self.slots(split), self.episode_len, horizon)
         return self._buffer(sampler, batch_size * 2, _PolicyChunks(self._columns.get(dk.ACTION), horizon))
 

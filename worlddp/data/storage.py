@@ -69,7 +69,10 @@ def read_json(path: Path) -> dict:
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON ({error}); it is not a file worlddp wrote") from None
+        raise ValueError(
+            f"{path} is not valid JSON ({error}): worlddp replaces its files atomically, so it was cut short or edited by "
+            "something else; restore it from a copy, or delete the directory it describes and make it again"
+        ) from None
 
 
 def check_same_config(existing: dict[str, Any], requested: dict[str, Any], where: Path) -> None:

@@ -148,6 +148,14 @@ class OGBenchTask(gym.Env):
         return self._observe(), {}
 
     def step(self, action):
+        """One env step. ``action`` (5,): end-effector dx, dy, dz, yaw rate and gripper, each in [-1, 1];
+        values outside the box are clipped by OGBench's controller (as its own envs do)."""
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (5,):
+            raise ValueError(f"{self.task_spec.name}: an action of shape {action.shape}; the env takes one action of shape (5,) per step "
+                             "(dx, dy, dz, yaw rate, gripper, each in [-1, 1])")
+        if not np.isfinite(action).all():
+            raise ValueError(f"{self.task_spec.name}: action {action.tolist()} is not finite (NaN or inf); check the policy that produced it")
         self.sim.step(action)
         obs = self._observe()
         return obs, float(obs[keys.SUCCESS][0]), False, False, {}

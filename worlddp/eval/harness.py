@@ -108,7 +108,9 @@ def run_episodes(
     collector workers of a ``worlddp.collectors`` backend; the policy is moved to and runs on ``device``
     (default: where it is), the envs on the CPU."""
     count = len(suite)
-    workers = max(1, min(workers, count))
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers={workers!r} must be a whole number >= 1 (collector worker processes)")
+    workers = min(workers, count)
     if device is not None:
         method.to(device)
     policy = TensorDictSequential(EpisodeSeeding(seed), method.policy)

@@ -22,7 +22,7 @@ from worlddp.planning.prior import PRIOR_CHUNKS, LatentPrior
 from worlddp.planning.seeds import KeypointSeeds
 from worlddp.policy.encoder import is_patch_cache, load_state_encoder
 from worlddp.train.baseline_stages import build_lewm
-from worlddp.train.trainer import load_run, run_config
+from worlddp.train.trainer import load_run, run_config, same_path
 from worlddp.train.world_model_stage import (
     WorldModel,
     build_contact_head,
@@ -93,7 +93,7 @@ def _load_lewm(run: str | Path, cfg) -> TrainedWorldModel:
 def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = None) -> TrainedWorldModel:
     """A ``stage=dynamics`` run (on a slot or patch cache) or a ``stage=lewm`` run and, optionally, a
     ``stage=contact`` run on the same state cache."""
-    dyn_cfg = run_config(dynamics_run)
+    dyn_cfg = run_config(dynamics_run, ("dynamics", "lewm"))
     if dyn_cfg.get("stage") == "lewm":
         if contact_run is not None:
             raise ValueError("a LeWM world model has no contact head: pass contact_run=null")
@@ -109,8 +109,8 @@ def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = 
         moves=moves,
     )
     if contact_run is not None:
-        contact_cfg = run_config(contact_run)
-        if (contact_cfg.data, contact_cfg.slots) != (dyn_cfg.data, dyn_cfg.slots):
+        contact_cfg = run_config(contact_run, "contact")
+        if (same_path(contact_cfg.data, dyn_cfg.data), contact_cfg.slots) != (True, dyn_cfg.slots):
             raise ValueError(
                 f"contact run {contact_run} was trained on {contact_cfg.data} slots {contact_cfg.slots}, the dynamics run on "
                 f"{dyn_cfg.data} slots {dyn_cfg.slots}: train both on the same slot cache"

@@ -152,7 +152,7 @@ class ParticleFilterPlanner(SamplingPlanner):
         sigma: float = 1.0,
         keep_means: bool = True,
         init_means_key: NestedKey = INIT_MEANS,
-        anneal: float = 1.0,
+        anneal: float = 0.1,
         **kwargs,
     ):
         """``anneal``: the last iteration's sigma as a fraction of the first, geometric in between (1: the

@@ -26,7 +26,7 @@ class TrainedPolicy:
 
 def load_trained_policy(run: str | Path) -> TrainedPolicy:
     """A ``stage=policy`` run, the encoder of its state cache (OCE slots or patches) and its rendition."""
-    cfg = run_config(run)
+    cfg = run_config(run, "policy")
     slot_card = run_slot_card(cfg)
     _, policy = load_run(run, lambda c: build_policy(c, slot_card), "policy")
     encoder, image_size, look = load_state_encoder(cfg.data, slot_card)

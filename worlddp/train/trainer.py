@@ -10,6 +10,7 @@ evaluating and checkpointing.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,12 +34,34 @@ from worlddp.train.distributed import (
 CHECKPOINT = "last.pt"
 
 
-def run_config(run: str | Path) -> DictConfig:
-    """The resolved Hydra config a recipe run saved (``RUN/.hydra/config.yaml``)."""
+def run_config(run: str | Path, stage: str | tuple[str, ...] | None = None) -> DictConfig:
+    """The resolved Hydra config a recipe run saved (``RUN/.hydra/config.yaml``); with ``stage``, refused
+    unless the run is a ``recipes/train.py`` run of that stage (or one of those stages)."""
     path = Path(run) / ".hydra" / "config.yaml"
     if not path.exists():
         raise FileNotFoundError(f"{run} is not a recipe run directory (no .hydra/config.yaml)")
-    return OmegaConf.load(path)
+    cfg = OmegaConf.load(path)
+    wanted = (stage,) if isinstance(stage, str) else stage
+    if wanted is not None and cfg.get("stage") not in wanted:
+        kind = f"a stage={cfg.get('stage')} run" if cfg.get("stage") else "not a recipes/train.py run"
+        raise ValueError(f"{run} is {kind}; pass a recipes/train.py run of stage={' or '.join(wanted)} there")
+    return cfg
+
+
+def same_path(a: str | Path, b: str | Path) -> bool:
+    """Whether two paths name the same file or directory (relative, absolute or through links)."""
+    return Path(a).resolve() == Path(b).resolve()
+
+
+def read_checkpoint(path: Path) -> dict:
+    """A checkpoint written by the trainer, or an error that names the file and the fix."""
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except (RuntimeError, EOFError, OSError, ValueError) as error:
+        raise ValueError(
+            f"{path} cannot be read ({type(error).__name__}: {str(error).splitlines()[0]}): it was cut short or is not a worlddp "
+            "checkpoint; delete it to train this run from the start, or use another hydra.run.dir"
+        ) from None
 
 
 def load_run(run: str | Path, build: Callable, stage: str | None = None):
@@ -50,7 +73,7 @@ def load_run(run: str | Path, build: Callable, stage: str | None = None):
     if stage is not None and cfg.get("stage") != stage:
         raise ValueError(f"{run} is a stage={cfg.get('stage')} run, not stage={stage}")
     model = build(cfg)
-    model.load_state_dict(torch.load(checkpoint, map_location="cpu", weights_only=False)["model"])
+    model.load_state_dict(read_checkpoint(checkpoint)["model"])
     return cfg, model.eval()
 
 
@@ -72,6 +95,18 @@ class TrainConfig:
     seed: int = 0
     bf16: bool = False  # bfloat16 autocast of the forward pass (parameters, optimiser and loss reduction stay float32)
     device: str = "cpu"  # cpu | cuda (under torchrun: each rank's GPU LOCAL_RANK); batches are sampled on the CPU
+
+    def __post_init__(self):
+        for name in ("steps", "ckpt_every", "log_every"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"train.{name}={value!r} must be a whole number >= 1")
+        for name in ("lr", "final_lr", "weight_decay", "grad_clip"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"train.{name}={value!r} must be a finite number >= 0 (e.g. train.{name}=1e-4)")
+        if self.lr == 0:
+            raise ValueError("train.lr=0 would not train: give the one-cycle peak, e.g. train.lr=1e-3")
 
 
 def model_device(model: nn.Module) -> torch.device:
@@ -181,7 +216,7 @@ class Trainer:
         return path
 
     def load(self, path: str | Path) -> None:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = read_checkpoint(Path(path))
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
