@@ -79,3 +79,6 @@ subgoals:               # stage=subgoals (HECRL* baseline): diffusion over the N
 logger:
   backend: csv          # csv | wandb | none
   mode: offline         # wandb mode; online only when asked
+
+hydra:
+  output_subdir: null   # the run's config is saved once its inputs were checked (worlddp.train.trainer.save_run_config)

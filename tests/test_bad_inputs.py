@@ -124,3 +124,22 @@ def test_evaluation_refuses_zero_workers(tiny_runs):
     method = Method("dp", "cube-single", torch.nn.Identity(), None, 32, "fast")
     with pytest.raises(ValueError, match="workers=0 must be a whole number >= 1"):
         run_episodes(method, generate_suite("cube-single", 1, seed=0), budget=2, workers=0)
+
+
+def test_resuming_from_a_truncated_checkpoint_fails_and_leaves_the_run_as_it_was(tiny_runs, tmp_path):
+    import shutil
+
+    from .conftest import run_script
+
+    run = tmp_path / "policy"
+    shutil.copytree(tiny_runs.policy, run)
+    (run / "last.pt").write_bytes((tiny_runs.policy / "last.pt").read_bytes()[:1000])
+    before = _tree(run)
+    result = run_script(
+        "recipes/train.py", "stage=policy", f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", "batch_size=4", "train.steps=6",
+        "policy.horizon=8", "policy.hidden=32", "policy.depth=1", "resume=true", f"hydra.run.dir={run}",
+    )
+    assert result.returncode != 0 and f"{run / 'last.pt'} cannot be read" in result.stderr
+    after = _tree(run)
+    assert {p: v for p, v in after.items() if p.suffix != ".log"} == {p: v for p, v in before.items() if p.suffix != ".log"}, \
+        "the run's config and checkpoint are untouched"

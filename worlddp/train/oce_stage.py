@@ -72,7 +72,7 @@ def train_oce(cfg: DictConfig, out_dir: Path) -> dict:
 
     logger = make_logger(cfg.logger.backend, out_dir, "oce", cfg.logger.mode)
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
-    metrics = trainer.fit(resume=cfg.resume)
+    metrics = trainer.fit(resume=cfg.resume, run_config=cfg)
     result = {"stage": "oce", "task": data.task, "steps": trainer.step, "val_frames": len(rows), **metrics}
     if not trainer.dist.is_main:
         return result

@@ -48,6 +48,16 @@ def run_config(run: str | Path, stage: str | tuple[str, ...] | None = None) -> D
     return cfg
 
 
+def save_run_config(cfg: DictConfig, run: Path) -> None:
+    """Write ``RUN/.hydra/config.yaml`` (what ``run_config`` reads), atomically. Training recipes set
+    ``hydra.output_subdir: null`` and save it here, once their inputs were checked."""
+    path = Path(run) / ".hydra" / "config.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".yaml.tmp")
+    OmegaConf.save(cfg, tmp)
+    tmp.replace(path)
+
+
 def same_path(a: str | Path, b: str | Path) -> bool:
     """Whether two paths name the same file or directory (relative, absolute or through links)."""
     return Path(a).resolve() == Path(b).resolve()
@@ -232,8 +242,10 @@ class Trainer:
             for name, value in scalars.items():
                 self.logger.log_scalar(name, float(value), step=self.step)
 
-    def fit(self, resume: bool = False, progress: bool = True) -> dict:
-        """Train to ``cfg.steps``; with ``resume`` continue from ``out_dir/last.pt`` when it exists."""
+    def fit(self, resume: bool = False, progress: bool = True, run_config: DictConfig | None = None) -> dict:
+        """Train to ``cfg.steps``; with ``resume`` continue from ``out_dir/last.pt`` when it exists. The
+        recipe's ``run_config`` is saved as the run's config once the checkpoint was read, so a start
+        that fails leaves the run directory as it was."""
         checkpoint = self.out_dir / CHECKPOINT
         if resume and checkpoint.exists():
             self.load(checkpoint)
@@ -243,6 +255,8 @@ class Trainer:
             )
         else:
             torch.manual_seed(self.cfg.seed)
+        if run_config is not None and self.dist.is_main:
+            save_run_config(run_config, self.out_dir)
         if self.dist.rank > 0:  # its own noise (dropout, diffusion) stream; rank 0 keeps the checkpointed one
             torch.manual_seed(self.cfg.seed + 7919 * self.dist.rank + self.step)
         self.model.train()

@@ -88,7 +88,7 @@ def fixed_batches(buffer, seed: int) -> list:
 
 
 def finish_run(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, extra: dict) -> dict:
-    metrics = trainer.fit(resume=cfg.resume)
+    metrics = trainer.fit(resume=cfg.resume, run_config=cfg)
     result = {"stage": stage, "steps": trainer.step, **extra, **metrics}
     if trainer.dist.is_main:
         (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
