@@ -3,3 +3,5 @@ defaults:
   - dp40
   - _self_
 horizon: 100
+imagined_goals: null  # a stage=dynamics run: a fraction of the goals are its predictions (not in the paper; README)
+imagined_fraction: 0.5

@@ -7,3 +7,5 @@ dropout: 0.3          # attention dropout (Chi et al.'s transformer configs)
 train_steps: 100      # DDPM steps, squared-cosine schedule
 inference_steps: 10   # DDIM steps at sampling time
 ema_decay: 0.9999     # max EMA decay (warm-up power 0.75); the EMA weights sample in eval
+imagined_goals: null  # a stage=dynamics run: a fraction of the goals are its predictions (not in the paper; README)
+imagined_fraction: 0.5

@@ -196,7 +196,7 @@ def _mpc_planner_config(cfg: DictConfig) -> PlannerConfig:
         return PlannerConfig.from_config(base | ({"gap": m.chunk} if m.chunk else {}))
     accelerator = {"compile": cfg.planner.compile, "bf16": cfg.planner.bf16}  # the planner group's flags
     return PlannerConfig.from_config(
-        OmegaConf.to_container(m.planner, resolve=True) | {"planning_horizon": m.horizon, "gap": m.chunk, "seeds": False} | accelerator
+        OmegaConf.to_container(m.planner, resolve=True) | {"planning_horizon": m.horizon, "gap": m.chunk, "seeds": "none"} | accelerator
     )
 
 

@@ -18,9 +18,12 @@ from worlddp.planning.planners import (
     SamplingPlanner,
 )
 from worlddp.planning.prior import LatentPrior
-from worlddp.planning.seeds import KeypointSeeds
+from worlddp.planning.seeds import KeypointSeeds, PlaySeeds
+
+PLAY_SEQUENCES = 4096  # real play sequences in the library of play seeds
 
 PLANNERS = ("pf", "cem", "mppi")
+SEEDS = ("play", "keypoints", "none")
 
 
 @dataclass(frozen=True)
@@ -40,7 +43,7 @@ class PlannerConfig:
     gap: int = 30
     history: int = 1  # frames of slot history in the latent state
     keep_means: bool = True  # PF: the particles are candidates of the next step too
-    seeds: bool = True  # PF: keypoint seeds through the action encoder (else the prior's mean)
+    seeds: str = "play"  # PF: play (real play sequences) | keypoints (the paper's) | none (the prior's mean)
     prior: bool = True  # search where the latents of real play chunks live (worlddp.planning.prior)
     temperature: float = 0.5  # MPPI, on the standardised elite returns
     compile: bool = False  # torch.compile the CDiT step of the latent env
@@ -57,6 +60,8 @@ class PlannerConfig:
             raise ValueError(f"planner.sigma={self.sigma} must be a positive finite number")
         if not 0 < self.anneal <= 1:
             raise ValueError(f"planner.anneal={self.anneal} must be in (0, 1] (1: a constant sigma)")
+        if self.seeds not in SEEDS:
+            raise ValueError(f"planner.seeds={self.seeds!r} is not one of {SEEDS}")
         if self.name in ("cem", "mppi") and self.top_k < 2:
             raise ValueError(f"planner top_k={self.top_k}: {self.name} refits a std to its elites and needs top_k >= 2")
 
@@ -117,9 +122,18 @@ def make_planner(cfg: PlannerConfig, env: LatentEnv) -> SamplingPlanner:
     return MPPIPlanner(env, temperature=cfg.temperature, **budget)
 
 
-def make_seeds(cfg: PlannerConfig, action_encoder: ActionEncoder, reference=None) -> KeypointSeeds | None:
-    """Keypoint seeds for the particle filter (None for CEM / MPPI or ``seeds=false``); ``reference``: real
-    play chunks (K, gap, 5) whose yaw and gripper columns the seeds take."""
-    if cfg.name != "pf" or not cfg.seeds:
+def make_seeds(cfg: PlannerConfig, action_encoder: ActionEncoder, play_chunks=None) -> KeypointSeeds | PlaySeeds | None:
+    """The particle filter's seeds (None for CEM / MPPI or ``seeds=none``). ``play_chunks(length, count)``
+    gives real play chunks (count, length, 5): T consecutive chunks of ``gap`` steps for ``play`` seeds
+    (one per candidate, so the first iteration ranks real sequences), the yaw and gripper columns of
+    ``keypoints`` seeds."""
+    if cfg.name != "pf" or cfg.seeds == "none":
         return None
+    if cfg.seeds == "play":
+        if play_chunks is None:
+            raise ValueError("planner.seeds=play needs the play data's chunks: use seeds=keypoints or none without them")
+        sequences = play_chunks(cfg.planning_horizon * cfg.gap, PLAY_SEQUENCES)
+        sequences = sequences.reshape(len(sequences), cfg.planning_horizon, cfg.gap, sequences.shape[-1])  # (K, T, gap, 5)
+        return PlaySeeds(action_encoder, sequences, num_seeds=cfg.num_candidates)
+    reference = None if play_chunks is None else play_chunks(cfg.gap, PLAY_SEQUENCES)
     return KeypointSeeds(action_encoder, num_seeds=cfg.top_k, horizon=cfg.planning_horizon, gap=cfg.gap, reference=reference)

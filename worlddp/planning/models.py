@@ -19,7 +19,7 @@ from worlddp.modules.lewm import LeWMEncoder
 from worlddp.planning.config import PlannerConfig, check_time_scale, make_latent_env, make_seeds
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.planning.prior import PRIOR_CHUNKS, LatentPrior
-from worlddp.planning.seeds import KeypointSeeds
+from worlddp.planning.seeds import KeypointSeeds, PlaySeeds
 from worlddp.policy.encoder import is_patch_cache, load_state_encoder
 from worlddp.train.baseline_stages import build_lewm
 from worlddp.train.trainer import load_run, run_config, same_path
@@ -73,9 +73,9 @@ class TrainedWorldModel:
             raw_actions=self.model.encoder if raw_actions else None, object_tokens=self.object_tokens, prior=prior,
         )
 
-    def seeds(self, planner: PlannerConfig) -> KeypointSeeds | None:
-        """The particle filter's keypoint seeds, their yaw and gripper from real play chunks."""
-        return make_seeds(planner, self.model.encoder, self.play_chunks(planner.gap))
+    def seeds(self, planner: PlannerConfig) -> KeypointSeeds | PlaySeeds | None:
+        """The particle filter's seeds, from its own play data."""
+        return make_seeds(planner, self.model.encoder, lambda length, count: self.play_chunks(length, count))
 
 
 PRIOR_SEED = 0  # the play chunks a prior is made from

@@ -1,5 +1,11 @@
-"""Particle-filter seeds (paper Section 3.3): straight end-effector paths to keypoints that cover the
-workspace, with random yaw and gripper commands, encoded into latent action sequences.
+"""Particle-filter seeds: where the search starts.
+
+``PlaySeeds`` (the default): sequences of T consecutive real play chunks of ``gap`` steps, drawn from the
+play data and encoded by the action encoder, so the first iteration ranks plans made of real oracle
+motion, which the diffusion policy (trained to imitate that oracle) can follow.
+
+``KeypointSeeds`` (paper Section 3.3): straight end-effector paths to keypoints that cover the
+workspace, with yaw and gripper commands, encoded into latent action sequences.
 
 For each of M keypoints (a Latin-hypercube sample of the workspace box, so every axis is covered
 evenly) the path from the end effector is split into T equal legs; leg t becomes a chunk of ``gap``
@@ -67,3 +73,32 @@ class KeypointSeeds(nn.Module):
         with torch.no_grad():
             latents = self.encoder(flat, lengths)
         return latents.reshape(*chunks.shape[:-2], -1)
+
+
+class PlaySeeds(nn.Module):
+    """``forward(ee_pos (*B, 3)) -> (*B, num_seeds, T, latent_dim)``: ``num_seeds`` sequences drawn at random
+    from a library of real play sequences (K, T, gap, 5) and their latents; ``raw_chunks`` gives the
+    raw actions of the same draw (the planners over raw chunks)."""
+
+    def __init__(self, action_encoder: ActionEncoder, sequences: torch.Tensor, num_seeds: int):
+        super().__init__()
+        k, t, gap, _ = sequences.shape
+        if gap > action_encoder.cfg.max_len:
+            raise ValueError(f"gap={gap} env steps per latent action exceeds the action encoder's max_len={action_encoder.cfg.max_len}")
+        self.num_seeds, self.horizon, self.gap = num_seeds, t, gap
+        flat = sequences.reshape(k * t, gap, sequences.shape[-1])  # (K T, gap, 5)
+        lengths = torch.full((flat.shape[0],), gap, dtype=torch.long, device=flat.device)
+        with torch.no_grad():
+            latents = action_encoder(flat, lengths).reshape(k, t, -1)
+        self.register_buffer("sequences", sequences.clone())
+        self.register_buffer("latents", latents)
+
+    def _draw(self, batch: tuple[int, ...], device) -> torch.Tensor:
+        return torch.randint(len(self.latents), (*batch, self.num_seeds), device=device)
+
+    def raw_chunks(self, ee_pos: torch.Tensor) -> torch.Tensor:
+        """The raw action chunks (*B, M, T, gap, 5) of a draw."""
+        return self.sequences[self._draw(ee_pos.shape[:-1], ee_pos.device)]
+
+    def forward(self, ee_pos: torch.Tensor) -> torch.Tensor:
+        return self.latents[self._draw(ee_pos.shape[:-1], ee_pos.device)]

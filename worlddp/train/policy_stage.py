@@ -4,6 +4,12 @@ Goals are drawn uniformly 1..H steps after the current frame inside its episode,
 chunk is zero after the goal (the paper's randomised goal sampling). The normaliser is fitted on
 training pairs before the first step. Validation: the MSE of DDIM-sampled chunks (EMA weights) to the
 ground-truth chunks of held-out pairs, and its ratio to the zero chunk's and the training-mean chunk's.
+
+With ``policy.imagined_goals=RUN`` (a ``stage=dynamics`` run on the same slot cache; not in the paper),
+the goal slots of a fraction ``policy.imagined_fraction`` of each training batch are the world model's
+prediction of the goal frame from the current slots and the real actions in between: the subgoals the
+hierarchy hands the policy are such predictions, blurrier than real frames, and a policy trained on
+real frames alone does not reach them (README, "WorldDP").
 """
 
 from __future__ import annotations
@@ -22,9 +28,11 @@ from worlddp.modules.diffusion import (
     policy_context,
 )
 from worlddp.modules.oce import SLOTS
-from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_device
+from worlddp.train.trainer import TrainConfig, Trainer, load_run, make_logger, model_device, run_config, same_path
 from worlddp.train.world_model_stage import (
     VAL_BATCHES,
+    WorldModel,
+    build_world_model,
     finish_run,
     fixed_batches,
     open_slot_data,
@@ -64,9 +72,43 @@ def chunk_errors(policy: DiffusionPolicy, pairs: list, mean_chunk: torch.Tensor,
     return {"chunk_mse": sampled / n, "zero_mse": zero / n, "mean_mse": mean / n, "ratio_to_zero": sampled / zero, "ratio_to_mean": sampled / mean}
 
 
+class ImaginedGoals:
+    """Replaces the goal slots of a random ``fraction`` of a batch of pairs by the world model's one-move
+    prediction of them from the current slots, over the real chunk between them (``goal_offset`` steps)."""
+
+    def __init__(self, model: WorldModel, fraction: float):
+        if not 0 < fraction <= 1:
+            raise ValueError(f"policy.imagined_fraction={fraction} must be in (0, 1]")
+        self.model, self.fraction = model.requires_grad_(False).eval(), float(fraction)
+
+    @torch.no_grad()
+    def __call__(self, pairs):
+        slots, goal, k = pairs[SLOTS], pairs["goal"][SLOTS], pairs[dk.GOAL_OFFSET]  # (B, N, d), (B, N, d), (B,)
+        self.model.to(slots.device)
+        latents = self.model.encoder(pairs[dk.ACTION_CHUNK], k)  # (B, A): the padding after the goal is masked
+        imagined = self.model.dynamics.rollout(slots[:, None], latents[:, None], k[:, None].float())[:, 0]
+        chosen = torch.rand(len(k), device=slots.device) < self.fraction
+        pairs.set(("goal", SLOTS), torch.where(chosen[:, None, None], imagined, goal))
+        return pairs
+
+
+def imagined_goals(cfg: DictConfig, slot_card: dict) -> ImaginedGoals | None:
+    """``policy.imagined_goals``: the world model of that dynamics run, checked to share the slot cache."""
+    run = cfg.policy.get("imagined_goals")
+    if run is None:
+        return None
+    dyn_cfg = run_config(run, "dynamics")
+    if not same_path(dyn_cfg.data, cfg.data) or dyn_cfg.slots != cfg.slots:
+        raise ValueError(f"policy.imagined_goals={run} was trained on {dyn_cfg.data} slots {dyn_cfg.slots}, this policy on "
+                         f"{cfg.data} slots {cfg.slots}: train both on the same slot cache")
+    _, model = load_run(run, lambda c: build_world_model(c, slot_card), "dynamics")
+    return ImaginedGoals(model, cfg.policy.imagined_fraction)
+
+
 def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     data, slot_card = open_slot_data(cfg)
     policy = build_policy(cfg, slot_card)
+    imagine = imagined_goals(cfg, slot_card)
     horizon = policy.cfg.horizon
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
@@ -81,6 +123,8 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     val = fixed_batches(data.policy_pairs(cfg.batch_size, split=split, horizon=horizon), seed=1)
 
     def loss_fn(model, pairs):
+        if imagine is not None:
+            pairs = imagine(pairs)
         return {"loss": model.loss(pair_context(pairs), pairs[dk.ACTION_CHUNK])}
 
     def evaluate(step: int) -> dict:
@@ -88,5 +132,6 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
 
     logger = make_logger(cfg.logger.backend, out_dir, "policy", cfg.logger.mode)
     trainer = Trainer(policy, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate, after_step=DiffusionPolicy.update_ema)
-    extra = {"task": data.task, "slots": cfg.slots, "horizon": horizon, "val_pairs": VAL_BATCHES * cfg.batch_size}
+    extra = {"task": data.task, "slots": cfg.slots, "horizon": horizon, "val_pairs": VAL_BATCHES * cfg.batch_size,
+             "imagined_goals": cfg.policy.get("imagined_goals")}
     return finish_run(trainer, cfg, out_dir, "policy", extra)
