@@ -195,6 +195,29 @@ def test_keypoint_seeds_cover_the_workspace_and_lead_the_end_effector_to_their_k
     assert seeds(ee).shape == (2, 10, 3, 32)
 
 
+def test_play_seeds_are_real_sequences_and_keypoint_seeds_take_real_yaw_and_gripper():
+    from worlddp.planning.seeds import PlaySeeds
+
+    encoder = ActionEncoder(ActionEncoderConfig(hidden=32, depth=1, heads=2))
+    sequences = torch.rand(7, 3, 4, 5) * 2 - 1  # K real sequences of T = 3 chunks of 4 steps
+    seeds = PlaySeeds(encoder, sequences, num_seeds=16)
+    ee = torch.zeros(2, 3)
+    torch.manual_seed(0)
+    raw = seeds.raw_chunks(ee)  # (2, 16, 3, 4, 5)
+    torch.manual_seed(0)
+    latents = seeds(ee)  # (2, 16, 3, 32): the same draw
+    assert raw.shape == (2, 16, 3, 4, 5) and latents.shape == (2, 16, 3, 32)
+    drawn = (raw[0, 0][None] == sequences).flatten(1).all(-1)
+    assert drawn.any(), "every seed is one of the real sequences"
+    with torch.no_grad():
+        expected = encoder(raw[0, 0], torch.full((3,), 4))
+    assert torch.allclose(latents[0, 0], expected, atol=1e-5)
+    reference = torch.rand(5, 30, 5) * 0.4
+    chunks = KeypointSeeds(encoder, num_seeds=4, horizon=3, gap=30, reference=reference).raw_chunks(ee)
+    legs = chunks[..., 3:].reshape(-1, 30, 2)  # every leg's yaw and gripper columns
+    assert (legs[:, None] == reference[None, :, :, 3:]).all(-1).all(-1).any(-1).all(), "each leg's are those of a real chunk"
+
+
 def test_planner_config_checks_and_seed_shape_errors():
     with pytest.raises(ValueError, match="not one of"):
         PlannerConfig(name="gd")

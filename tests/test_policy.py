@@ -127,3 +127,33 @@ def test_policy_training_reports_chunk_errors_and_the_dp_recipe_evaluates(tiny_r
     assert out["episodes"] == 2 and [r["steps"] for r in out["per_episode"]] == [5, 5]
     assert [r["episode"] for r in out["per_episode"]] == [0, 1]
     assert "| success |" in (tmp_path / "eval" / "results.md").read_text()
+
+
+def test_imagined_goals_are_the_world_models_predictions_from_the_real_chunk(tiny_runs, tmp_path):
+    from worlddp.data import keys as dk
+    from worlddp.data.dataset import PlayData
+    from worlddp.data.slots import open_slots
+    from worlddp.modules.oce import SLOTS
+    from worlddp.train.policy_stage import ImaginedGoals
+    from worlddp.train.trainer import load_run, run_config
+    from worlddp.train.world_model_stage import build_world_model
+    from worlddp.data.slots import run_slot_card
+
+    card = run_slot_card(run_config(tiny_runs.dynamics))
+    _, model = load_run(tiny_runs.dynamics, lambda c: build_world_model(c, card), "dynamics")
+    data = PlayData(tiny_runs.data)
+    data.join(open_slots(tiny_runs.data, tiny_runs.slots))
+    pairs = data.policy_pairs(6, split="all", horizon=8).sample()
+    real = pairs["goal"][SLOTS].clone()
+    imagined = ImaginedGoals(model, fraction=1.0)(pairs.clone())["goal"][SLOTS]
+    with torch.no_grad():
+        latents = model.encoder(pairs[dk.ACTION_CHUNK], pairs[dk.GOAL_OFFSET])
+        expected = model.dynamics.rollout(pairs[SLOTS][:, None], latents[:, None], pairs[dk.GOAL_OFFSET][:, None].float())[:, 0]
+    assert torch.allclose(imagined, expected) and not torch.allclose(imagined, real)
+    result = run_script(
+        "recipes/train.py", "stage=policy", f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", "batch_size=4", "train.steps=2",
+        "train.eval_every=2", "policy.horizon=8", "policy.hidden=32", "policy.depth=1", f"policy.imagined_goals={tiny_runs.dynamics}",
+        f"hydra.run.dir={tmp_path / 'dp'}",
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads((tmp_path / "dp" / "metrics.json").read_text())["imagined_goals"] == str(tiny_runs.dynamics)
