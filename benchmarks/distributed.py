@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["stage=dynamics", "dynamics.window=40", "action_encoder.hidden=64", "action_encoder.depth=2", "action_encoder.heads=2",
+TINY = ["stage=dynamics", "dynamics.window=100", "action_encoder.hidden=64", "action_encoder.depth=2", "action_encoder.heads=2",
         "train.eval_every=0", "train.ckpt_every=100000", "logger.backend=none"]
 
 

@@ -32,7 +32,7 @@ from worlddp.planning.models import load_world_model
 
 VARIANTS = {  # name: (planner, search inside the latent prior)
     "PF, prior": ("pf", True),
-    "PF, unit sigma": ("pf", False),
+    "PF, no prior (raw latent units, no box)": ("pf", False),
     "CEM, prior": ("cem", True),
     "CEM, TorchRL's (zero mean, unit std)": ("cem", False),
 }

@@ -14,7 +14,7 @@ import torch
 
 from .conftest import ROOT, run_script
 
-TINY_DYNAMICS = ["stage=dynamics", "batch_size=4", "dynamics.depth=1", "action_encoder.hidden=32", "action_encoder.depth=1",
+TINY_DYNAMICS = ["stage=dynamics", "batch_size=4", "dynamics.depth=1", "dynamics.window=12", "action_encoder.hidden=32", "action_encoder.depth=1",
                  "action_encoder.heads=2", "train.eval_every=0", "train.log_every=1", "threads=1", "logger.backend=none"]
 
 

@@ -31,6 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 STAGE_CARD = "stage.json"
 SLOTS_PLACEHOLDER = "{slots}"  # the OCE's slot cache, known once the encode stage ran
 PATCHES_PLACEHOLDER = "{patches}"  # the patch-state cache, likewise
+RUNS_PLACEHOLDER = "{runs}"  # the pipeline's directory, where every stage's run is (e.g. {runs}/dynamics)
 DEVICE_KEYS = {"train.py": "train.device", "cache_features.py": "device", "encode.py": "device", "evaluate.py": "device"}
 TRAINING = ("oce", "dynamics", "contact", "policy", "dynamics-patches", "contact-patches", "policy-patches", "policy100", "subgoals", "lewm")
 
@@ -137,7 +138,8 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
     digest, records, began = "", [], time.perf_counter()
     for k, stage in enumerate(stages, 1):
         run_dir = root / stage.name
-        command = stage.command(python, run_dir, {SLOTS_PLACEHOLDER: _cache(root, "oce-"), PATCHES_PLACEHOLDER: _cache(root, "patches")})
+        caches = {SLOTS_PLACEHOLDER: _cache(root, "oce-"), PATCHES_PLACEHOLDER: _cache(root, "patches"), RUNS_PLACEHOLDER: str(root)}
+        command = stage.command(python, run_dir, caches)
         digest = _digest(digest, stage, command)
         card_path = run_dir / STAGE_CARD
         card = json.loads(card_path.read_text()) if card_path.exists() else None
