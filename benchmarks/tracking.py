@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import statistics
 
+import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before torchrl's env stack imports mujoco)
 import numpy as np
 import torch
 from tensordict import TensorDict
@@ -21,7 +22,6 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Unbounded
 from torchrl.envs import TensorDictPrimer
 
-import worlddp  # noqa: F401
 from worlddp.data.dataset import PlayData
 from worlddp.data.play_suite import play_suite
 from worlddp.data.storage import STATES

@@ -75,13 +75,14 @@ def test_pf_and_cem_reach_the_optimum_of_a_quadratic_cost_far_below_random_sampl
         assert out[PLAN_COST].item() < 0.2 * random_costs.min().item(), type(planner).__name__
 
 
-def test_the_particle_filter_keeps_both_optima_of_a_two_mode_problem():
-    # the object moves by a^2: reaching +1 takes a = +1 or a = -1, equally good
+def test_the_particle_filter_with_the_papers_constant_sigma_keeps_both_optima_of_a_two_mode_problem():
+    # the object moves by a^2: reaching +1 takes a = +1 or a = -1, equally good. An annealed sigma (the
+    # default) refines the best mode instead and may drop the other: precision for multi-modality.
     env = LatentEnv(ToyDynamics(1, 1, lambda a: a.pow(2)), num_objects=1, latent_dim=1)
     start = toy_start(torch.tensor([1.0]))
     start.set("init_means", torch.linspace(-2, 2, 10).reshape(10, 1, 1))  # seeds spread over the space
     torch.manual_seed(0)
-    out = ParticleFilterPlanner(env, planning_horizon=1, optim_steps=8, num_candidates=200, top_k=10, sigma=0.2)(start)
+    out = ParticleFilterPlanner(env, planning_horizon=1, optim_steps=8, num_candidates=200, top_k=10, sigma=0.2, anneal=1.0)(start)
     particles = out[PARTICLES].flatten()
     assert (particles.abs() - 1).abs().max() < 0.1, particles
     assert (particles > 0).any() and (particles < 0).any(), f"one mode was lost: {particles}"
@@ -242,7 +243,8 @@ def test_plan_recipe_swaps_the_planner_by_config(tiny_runs, tmp_path):
         metrics = json.loads((tmp_path / name / "plan.json").read_text())
         assert metrics["planner"] == name and metrics["num_candidates"] == 16 and metrics["planning_horizon"] == 3
         assert metrics["plan_seconds"] > 0 and metrics["plan_cost"] == metrics["plan_cost"]  # timed, not nan
-        assert metrics["plan_latent_distance_ratio"] > 0, "how far the plan's latents lie from real play chunks' latents"
+        distance = metrics["plan_latent_distance_ratio"]
+        assert 0 <= distance < float("inf"), "how far the plan's latents lie from real play chunks' latents"
         assert (tmp_path / name / "plan.png").stat().st_size > 1000
     wrong = run_script("recipes/plan.py", f"dynamics_run={tiny_runs.dynamics}", "task=cube-triple", f"hydra.run.dir={tmp_path / 'x'}")
     assert wrong.returncode != 0 and "pass task=cube-single" in wrong.stderr
