@@ -11,9 +11,9 @@ a start drawn among the frames whose pair is valid for the task:
   the window moved by more than its success tolerance);
 * scene-composite: the drawer or the window moves although its button has it locked at the start.
 
-``offset`` and the episode budget per task are ours (``TRAJECTORY_OFFSET``, ``TRAJECTORY_BUDGET``): a
-reading of the DINO-WM budgets of the paper's appendix (4 chunks of 25 steps for cube-single and
-scene-direct, 12 for cube-triple, 8 for scene-composite), with twice the offset as the budget.
+``offset`` per task is ours (``TRAJECTORY_OFFSET``): a reading of the DINO-WM budgets of the paper's
+appendix (4 chunks of 25 steps for cube-single and scene-direct, 12 for cube-triple, 8 for
+scene-composite); an episode's budget is twice its suite's offset (``worlddp.eval.methods.episode_budget``).
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from worlddp.envs.tasks import TaskSpec, get_task
 
 TRAJECTORY_PLAY_SEED = 10_007  # collection seed of the suites' play episodes (training data: seed 0 by default)
 TRAJECTORY_OFFSET = {"cube-single": 100, "cube-triple": 300, "scene-direct": 100, "scene-composite": 200}
-TRAJECTORY_BUDGET = {task: 2 * offset for task, offset in TRAJECTORY_OFFSET.items()}
 MAX_PLAY_EPISODES_PER_EPISODE = 20  # play episodes tried per suite episode before giving up
 
 

@@ -190,6 +190,15 @@ class SubgoalScheduler(TensorDictModuleBase):
             TRACKING: Unbounded((2,)), PLAN_RATIO: Unbounded((1,)),
         }
 
+    @staticmethod
+    def _tracking(slots, planned, plan_start, done) -> torch.Tensor:
+        """(R, 2): the observed slots' distance to subgoal ``done`` (R,) of their plans (R, T, N, d), and the
+        distance of the move it asked for (from the plan's start, or the subgoal before it)."""
+        rows = torch.arange(len(done), device=done.device)
+        reached = planned[rows, done]
+        before = torch.where((done == 0)[:, None, None], plan_start, planned[rows, (done - 1).clamp(min=0)])
+        return torch.stack([slot_distance(slots, reached), slot_distance(before, reached)], dim=-1)
+
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         flat = flat_reader(tensordict)
@@ -211,13 +220,10 @@ class SubgoalScheduler(TensorDictModuleBase):
             index[init], count[init], stage[init] = self.horizon, 0, 0
         ended = observe & ~init
         if ended.any():
-            done = index[ended].squeeze(-1) - 1  # the subgoal whose tracking ended
-            reached = planned[rows_all[ended], done]
-            before = torch.where((done == 0)[:, None, None], plan_start[ended], planned[rows_all[ended], (done - 1).clamp(min=0)])
-            tracking[ended] = torch.stack([slot_distance(slots[ended], reached), slot_distance(before, reached)], dim=-1)
+            tracking[ended] = self._tracking(slots[ended], planned[ended], plan_start[ended], index[ended].squeeze(-1) - 1)
             if self.behind_ratio is not None:
                 behind = tracking[:, 0] > self.behind_ratio * tracking[:, 1]
-                index[ended & behind] = self.horizon
+                index[ended & behind] = self.horizon  # replan from this observation
         seconds, plan_ratio = torch.zeros(len(init), 1, device=goal.device), torch.zeros(len(init), 1, device=goal.device)
         need = index.squeeze(-1) >= self.horizon
         if need.any():
