@@ -47,6 +47,7 @@ class TrainedWorldModel:
     contact_head: ContactHead | None = None
     contact_input: Callable | None = None
     moves: dict = field(default_factory=dict)  # the training windows: window, n_frames, stride
+    _priors: dict = field(default_factory=dict, repr=False)  # gap -> LatentPrior, made once
 
     def check_time_scale(self, planner: PlannerConfig) -> None:
         """Refuse a planner whose moves lie outside this model's training windows."""
@@ -58,10 +59,12 @@ class TrainedWorldModel:
         return PlayData(self.data).action_chunks(count, length, seed=PRIOR_SEED)
 
     def latent_prior(self, gap: int) -> LatentPrior:
-        """Where its action encoder's latents of real play chunks of ``gap`` steps live."""
-        encoder = self.model.encoder
-        device = next(encoder.parameters()).device
-        return LatentPrior.from_chunks(encoder, self.play_chunks(gap).to(device))
+        """Where its action encoder's latents of real play chunks of ``gap`` steps live (made once per gap)."""
+        if gap not in self._priors:
+            encoder = self.model.encoder
+            device = next(encoder.parameters()).device
+            self._priors[gap] = LatentPrior.from_chunks(encoder, self.play_chunks(gap).to(device))
+        return self._priors[gap]
 
     def latent_env(self, planner: PlannerConfig, raw_actions: bool = False) -> LatentEnv:
         """The latent env a planner of ``planner``'s settings searches (refused outside the training windows;
