@@ -17,6 +17,7 @@ import sys
 from dataclasses import replace
 
 import torch
+from timing import print_table
 from omegaconf import OmegaConf
 
 import worlddp  # noqa: F401
@@ -74,10 +75,8 @@ def main(argv: list[str]) -> None:
         results[name] = (statistics.mean(costs), statistics.median(distances))
     reference = results["CEM, prior"][0]
     print(f"mean target-slot distance of the start frames to their goals: {statistics.mean(start_costs):.3e}")
-    print("| planner | mean plan cost | / CEM with prior | plan latents' distance to real ones (x typical) |")
-    print("|---|---|---|---|")
-    for name, (cost, distance) in results.items():
-        print(f"| {name} | {cost:.3e} | {cost / reference:.2f} | {distance:.2f} |")
+    print_table(["planner", "mean plan cost", "/ CEM with prior", "plan latents' distance to real ones (x typical)"],
+                [[name, f"{cost:.3e}", f"{cost / reference:.2f}", f"{distance:.2f}"] for name, (cost, distance) in results.items()])
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import argparse
 import statistics
 
 import torch
+from timing import print_table
 from torchrl.modules import CEMPlanner as TorchRLCEM
 
 from worlddp.planning import CEMPlanner, MPPIPlanner, ParticleFilterPlanner
@@ -42,10 +43,7 @@ def main() -> None:
         costs[name] = statistics.mean(runs)
     reference = costs["TorchRL CEMPlanner"]
     print(f"x <- x + a, reward -||x - target||^2, T=4 L=5 Q=100 M=10, 10 MPC steps, {args.seeds} seeds")
-    print("| planner | mean final cost | / TorchRL CEM |")
-    print("|---|---|---|")
-    for name, cost in costs.items():
-        print(f"| {name} | {cost:.4f} | {cost / reference:.2f} |")
+    print_table(["planner", "mean final cost", "/ TorchRL CEM"], [[name, f"{cost:.4f}", f"{cost / reference:.2f}"] for name, cost in costs.items()])
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""The benchmarks' one timer: the median wall time of repeated calls."""
+"""The benchmarks' shared helpers: one timer (the median wall time of repeated calls) and one table printer."""
 
 from __future__ import annotations
 
@@ -24,3 +24,11 @@ def median_seconds(fn, repeats: int) -> float:
             torch.cuda.synchronize()
         times.append(time.perf_counter() - began)
     return statistics.median(times)
+
+
+def print_table(columns: list[str], rows: list[list]) -> None:
+    """A markdown table of ``rows`` under ``columns`` (cells already formatted)."""
+    print("| " + " | ".join(columns) + " |")
+    print("|" + "---|" * len(columns))
+    for row in rows:
+        print("| " + " | ".join(str(cell) for cell in row) + " |")

@@ -17,6 +17,7 @@ import statistics
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before torchrl's env stack imports mujoco)
 import numpy as np
 import torch
+from timing import print_table
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Unbounded
@@ -79,10 +80,8 @@ def main() -> None:
             ratios[kind].append(float((final - real).pow(2).mean() / (slots - real).pow(2).mean()))
     env.close()
     print(f"{wm.task}: DP {args.policy}, world model {args.dynamics}, {args.pairs} held-out pairs {args.offset} steps apart")
-    print("| the DP tracks | final / start distance to the real goal frame (median) | per pair |")
-    print("|---|---|---|")
-    for kind, values in ratios.items():
-        print(f"| {kind} | {statistics.median(values):.2f} | {' '.join(f'{v:.2f}' for v in values)} |")
+    print_table(["the DP tracks", "final / start distance to the real goal frame (median)", "per pair"],
+                [[kind, f"{statistics.median(v):.2f}", " ".join(f"{x:.2f}" for x in v)] for kind, v in ratios.items()])
 
 
 if __name__ == "__main__":

@@ -103,13 +103,13 @@ def make_latent_env(
     raw_actions: ActionEncoder | None = None, object_tokens: bool = True, prior: LatentPrior | None = None,
 ) -> LatentEnv:
     """The latent env with the object-centric cost (contact term only when a head is given); with
-    ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps; with ``prior``
-    (used when ``cfg.prior``) its latent actions live in the prior's box."""
+    ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps; with ``prior`` its
+    latent actions live in the prior's box (``TrainedWorldModel.latent_env`` passes one when ``cfg.prior``)."""
     cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan)
     return LatentEnv(
         dynamics, num_objects, cost, history=cfg.history, gap=cfg.gap, latent_dim=dynamics.cfg.latent_dim,
         action_encoder=raw_actions, object_tokens=object_tokens, compile=cfg.compile, bf16=cfg.bf16,
-        action_prior=prior if cfg.prior else None,
+        action_prior=prior,
     )
 
 
