@@ -38,6 +38,7 @@ dynamics:               # CDiT over slots (paper: depth 12, 4 heads, MLP ratio 2
   n_frames: 5           # frames per training window (4 context + the predicted one)
   window: 100           # ... at random increasing steps inside this many
   stride: null          # or every `stride` steps (DINO-WM's fixed chunks of 25 steps)
+  hidden: null          # null: the slot dim (paper); a width of its own for small tokens (entity states)
 
 action_encoder:         # paper: 5 -> 256, depth 3, 4 heads -> 32
   hidden: 256

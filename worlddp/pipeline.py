@@ -1,7 +1,9 @@
 """The whole WorldDP pipeline as a list of recipe runs in one directory, resumable stage by stage.
 
 collect -> render -> features -> oce -> encode -> dynamics -> contact -> policy -> evaluate_wm ->
-evaluate (WorldDP with each planner, and DP) -> report; an experiment with a ``table`` section then
+evaluate (WorldDP with each planner, and DP) -> report; on the entity-state track (``states:
+entities``) encode writes entity tokens straight from the play data, with no render, features or oce
+stage. An experiment with a ``table`` section then
 trains the baselines and ablations (patch states, their world model, contact head and DP, DP100,
 HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows (``conf/row/``). Each stage runs its recipe as a user would, with
 ``hydra.run.dir`` under the pipeline's directory, and leaves ``stage.json`` with a hash of its settings
@@ -29,10 +31,11 @@ from worlddp.train.trainer import CHECKPOINT
 
 REPO = Path(__file__).resolve().parents[1]
 STAGE_CARD = "stage.json"
-SLOTS_PLACEHOLDER = "{slots}"  # the OCE's slot cache, known once the encode stage ran
+SLOTS_PLACEHOLDER = "{slots}"  # the state cache the models train on (OCE slots or entity tokens), known once encode ran
 PATCHES_PLACEHOLDER = "{patches}"  # the patch-state cache, likewise
 RUNS_PLACEHOLDER = "{runs}"  # the pipeline's directory, where every stage's run is (e.g. {runs}/dynamics)
 DEVICE_KEYS = {"train.py": "train.device", "cache_features.py": "device", "encode.py": "device", "evaluate.py": "device"}
+STATE_CACHES = {"slots": "oce-", "entities": "entities-"}  # experiment.states -> the name prefix of its cache
 TRAINING = ("oce", "dynamics", "contact", "policy", "dynamics-patches", "contact-patches", "policy-patches", "policy100", "subgoals", "lewm")
 
 
@@ -61,17 +64,37 @@ def rendition_of(exp: DictConfig) -> str:
     return f"{_value(render, 'image_size', '224')}px-{_value(render, 'look', 'faithful')}"
 
 
-def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
-    """The stages of experiment ``exp`` with every path under ``root``."""
-    data, rendition = root / "data", rendition_of(exp)
-    backbone, trained = list(exp.backbone), lambda name: f"{name}_run={root / name}"  # noqa: E731
-    on_slots = [f"data={data}", f"slots={SLOTS_PLACEHOLDER}"]
-    stages = [
-        Stage("collect", "collect.py", [f"task={exp.task}", f"out={data}", *exp.collect]),
+def states_of(exp: DictConfig) -> str:
+    """``slots`` (pixels -> OCE, the paper) or ``entities`` (the entity-state track)."""
+    states = exp.get("states", "slots")
+    if states not in STATE_CACHES:
+        raise ValueError(f"experiment.states={states!r} is not one of {', '.join(STATE_CACHES)}")
+    return states
+
+
+def _state_stages(exp: DictConfig, root: Path) -> list[Stage]:
+    """From play data to the state cache the models train on: render, features, OCE and its slots; or the
+    entity tokens of the play data alone."""
+    data = root / "data"
+    if states_of(exp) == "entities":
+        return [Stage("encode", "encode.py", [f"data={data}", "states=entities"])]
+    rendition, backbone = rendition_of(exp), list(exp.backbone)
+    return [
         Stage("render", "render.py", [f"data={data}", *exp.render]),
         Stage("features", "cache_features.py", [f"data={data}", f"rendition={rendition}", *backbone]),
         Stage("oce", "train.py", ["stage=oce", f"data={data}", f"rendition={rendition}", *backbone, *exp.oce]),
         Stage("encode", "encode.py", [f"data={data}", f"run={root / 'oce'}"]),
+    ]
+
+
+def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
+    """The stages of experiment ``exp`` with every path under ``root``."""
+    data = root / "data"
+    trained = lambda name: f"{name}_run={root / name}"  # noqa: E731
+    on_slots = [f"data={data}", f"slots={SLOTS_PLACEHOLDER}"]
+    stages = [
+        Stage("collect", "collect.py", [f"task={exp.task}", f"out={data}", *exp.collect]),
+        *_state_stages(exp, root),
         Stage("dynamics", "train.py", ["stage=dynamics", *on_slots, *exp.dynamics]),
         Stage("contact", "train.py", ["stage=contact", *on_slots, *exp.contact]),
         Stage("policy", "train.py", ["stage=policy", *on_slots, *exp.policy]),
@@ -87,6 +110,8 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
                                     [*common, "method=worlddp", f"planner={planner}", trained("dynamics"), trained("contact")]))
             stages.append(Stage(f"eval-{task}-{suite}-dp", "evaluate.py", [*common, "method=dp"]))
     if exp.get("table") is not None:
+        if states_of(exp) == "entities":
+            raise ValueError("experiment.table trains the pixel baselines (patch states, LeWM): it needs states: slots")
         stages += _table_stages(exp, root)
     return stages
 
@@ -138,7 +163,7 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
     digest, records, began = "", [], time.perf_counter()
     for k, stage in enumerate(stages, 1):
         run_dir = root / stage.name
-        caches = {SLOTS_PLACEHOLDER: _cache(root, "oce-"), PATCHES_PLACEHOLDER: _cache(root, "patches"), RUNS_PLACEHOLDER: str(root)}
+        caches = {SLOTS_PLACEHOLDER: _cache(root, STATE_CACHES[states_of(exp)]), PATCHES_PLACEHOLDER: _cache(root, "patches"), RUNS_PLACEHOLDER: str(root)}
         command = stage.command(python, run_dir, caches)
         digest = _digest(digest, stage, command)
         card_path = run_dir / STAGE_CARD

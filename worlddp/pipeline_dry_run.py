@@ -8,7 +8,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from worlddp.envs import get_task
 from worlddp.modules.backbones import DinoV2, PixelPatches
-from worlddp.pipeline import REPO, _value, rendition_of
+from worlddp.envs.entities import ENTITY_WIDTH
+from worlddp.pipeline import REPO, _value, rendition_of, states_of
 from worlddp.planning import PlannerConfig
 from worlddp.planning.config import check_time_scale
 from worlddp.train.oce_stage import build_oce
@@ -35,13 +36,12 @@ def _params(model) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
-def dry_run(exp: DictConfig, log=print) -> list[dict]:
-    if OmegaConf.is_missing(exp, "weights"):
-        exp.weights = "NOT-NEEDED-FOR-A-DRY-RUN"
-    spec = get_task(exp.task)
-    episode_len = int(_value(list(exp.collect), "episode_len", "200"))
+def _perception(exp: DictConfig, train, spec) -> tuple[dict, list[dict], int | None, str]:
+    """(the states' card, the perception models' rows, the contact head's reconstruction width, what the
+    states are) of the pixel track's backbone and OCE, or of entity tokens (no models)."""
+    if states_of(exp) == "entities":
+        return {"num_slots": len(spec.entities), "slot_dim": ENTITY_WIDTH}, [], None, "entity tokens, nothing rendered"
     image_size = int(rendition_of(exp).split("px-")[0])
-    train = lambda stage, extra: composed("train", [f"stage={stage}", "data=DRY", "slots=DRY", *extra])  # noqa: E731
     oce_cfg = train("oce", [*exp.backbone, *exp.oce])
     backbone = DinoV2() if oce_cfg.backbone.name == "dinov2" else PixelPatches(oce_cfg.backbone.patch_size or 4)
     if image_size % backbone.patch_size:
@@ -49,6 +49,21 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
     grid = image_size // backbone.patch_size
     oce = build_oce(oce_cfg, spec.entities, backbone.feature_dim, grid * grid)  # checks slots vs. entities
     slot_card = {"num_slots": oce_cfg.oce.num_slots, "slot_dim": oce_cfg.oce.slot_dim}
+    rows = [
+        {"stage": "oce", "model": f"backbone {oce_cfg.backbone.name} (frozen)", "params": _params(backbone), "steps": 0, "batch": 0},
+        {"stage": "oce", "model": f"OCE {slot_card['num_slots']} x {slot_card['slot_dim']}", "params": _params(oce),
+         "steps": oce_cfg.train.steps, "batch": oce_cfg.batch_size},
+    ]
+    return slot_card, rows, backbone.feature_dim, f"{image_size} px"
+
+
+def dry_run(exp: DictConfig, log=print) -> list[dict]:
+    if OmegaConf.is_missing(exp, "weights"):
+        exp.weights = "NOT-NEEDED-FOR-A-DRY-RUN"
+    spec = get_task(exp.task)
+    episode_len = int(_value(list(exp.collect), "episode_len", "200"))
+    train = lambda stage, extra: composed("train", [f"stage={stage}", "data=DRY", "slots=DRY", *extra])  # noqa: E731
+    slot_card, rows, reconstruction_dim, states = _perception(exp, train, spec)
     dyn_cfg = train("dynamics", list(exp.dynamics))
     world = build_world_model(dyn_cfg, slot_card)
     if dyn_cfg.dynamics.window > episode_len:
@@ -57,16 +72,15 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
         raise ValueError(f"dynamics.window={dyn_cfg.dynamics.window} needs chunks of up to {dyn_cfg.dynamics.window - 1} actions, "
                          f"the action encoder's max_len is {world.encoder.cfg.max_len}")
     contact_cfg = train("contact", list(exp.contact))
-    in_dim = slot_card["num_slots"] * slot_card["slot_dim"] if contact_cfg.contact.input == "slots" else backbone.feature_dim
+    if contact_cfg.contact.input != "slots" and reconstruction_dim is None:
+        raise ValueError("contact.input=reconstruction decodes OCE slots: entity states need contact.input=slots")
+    in_dim = slot_card["num_slots"] * slot_card["slot_dim"] if contact_cfg.contact.input == "slots" else reconstruction_dim
     contact = build_contact_head(contact_cfg, in_dim, len(spec.objects))
     policy_cfg = train("policy", list(exp.policy))
     policy = build_policy(policy_cfg, slot_card)
     if policy.cfg.horizon >= episode_len:
         raise ValueError(f"policy.horizon={policy.cfg.horizon} must be shorter than collect episode_len={episode_len}")
-    rows = [
-        {"stage": "oce", "model": f"backbone {oce_cfg.backbone.name} (frozen)", "params": _params(backbone), "steps": 0, "batch": 0},
-        {"stage": "oce", "model": f"OCE {slot_card['num_slots']} x {slot_card['slot_dim']}", "params": _params(oce),
-         "steps": oce_cfg.train.steps, "batch": oce_cfg.batch_size},
+    rows += [
         {"stage": "dynamics", "model": f"action encoder + CDiT depth {dyn_cfg.dynamics.depth}", "params": _params(world),
          "steps": dyn_cfg.train.steps, "batch": dyn_cfg.batch_size},
         {"stage": "contact", "model": "contact head", "params": _params(contact), "steps": contact_cfg.train.steps, "batch": contact_cfg.batch_size},
@@ -83,7 +97,7 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
             rows.append({"stage": f"eval {task}", "model": f"planner {name}: T={planner.planning_horizon} Q={planner.num_candidates} "
                          f"M={planner.top_k} L={planner.optim_steps} sigma={planner.sigma} lambda={planner.lambda_plan}",
                          "params": 0, "steps": 0, "batch": 0})
-    log(f"experiment {exp.name}: task {exp.task}, {image_size} px, episodes of {episode_len} steps — every model built, settings agree")
+    log(f"experiment {exp.name}: task {exp.task}, {states}, episodes of {episode_len} steps — every model built, settings agree")
     log("| stage | model | parameters | steps | batch |")
     log("|---|---|---|---|---|")
     for r in rows:

@@ -22,6 +22,7 @@ from worlddp.data.dataset import PlayData
 from worlddp.data.features import cache_identity, cache_name, open_features
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
 from worlddp.data.storage import DerivedColumns
+from worlddp.envs import keys
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import SLOTS
 
@@ -42,6 +43,8 @@ def pool_patches(features: torch.Tensor, pool: int) -> torch.Tensor:
 class PatchEncoder(nn.Module):
     """(..., 3, H, W) uint8 images -> (..., P', D) pooled patch features, as the cache holds them (the
     features go through float16, as the feature cache stores them)."""
+
+    in_key, goal_key = keys.PIXELS, keys.GOAL_PIXELS
 
     def __init__(self, backbone: nn.Module, pool: int, num_tokens: int):
         super().__init__()

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.features import cache_identity, cache_name, open_features
-from worlddp.data.storage import DerivedColumns, read_json
+from worlddp.data.storage import DatasetMismatch, DerivedColumns, dataset_identity, load_card, read_json
 from worlddp.envs import get_task
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import SLOTS
@@ -67,7 +67,19 @@ def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progr
 
 def run_slot_card(cfg) -> dict:
     """The card of the state cache a training run read (``cfg.data`` / slots / ``cfg.slots``)."""
-    return read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
+    card = read_json(Path(cfg.data) / SLOT_DIR / cfg.slots / SLOT_CARD)
+    check_cache_dataset(cfg.data, cfg.slots, card)
+    return card
+
+
+def check_cache_dataset(root: str | Path, name: str, card: dict) -> None:
+    """Refuse a state cache whose card names another dataset than ``root`` (a cache copied or moved)."""
+    made_from = card["source"].get("dataset")
+    if made_from is not None and made_from != dataset_identity(load_card(root)):
+        raise DatasetMismatch(
+            f"state cache {name} in {root} was made from another dataset ({made_from['task']}, created {made_from['created']}), "
+            f"not from {root}: delete {Path(root) / SLOT_DIR / name} and make it again with recipes/encode.py data={root}"
+        )
 
 
 def open_slots(root: str | Path, name: str) -> TensorDictBase:
@@ -75,4 +87,5 @@ def open_slots(root: str | Path, name: str) -> TensorDictBase:
     directory = Path(root) / SLOT_DIR / name
     if not (directory / SLOT_CARD).exists():
         raise FileNotFoundError(f"{root} has no slot cache {name!r}; make one with `python recipes/encode.py data={root} run=RUN`")
+    check_cache_dataset(root, name, read_json(directory / SLOT_CARD))
     return TensorDict.load_memmap(directory)

@@ -135,6 +135,11 @@ def new_card(task: str, collection: dict[str, Any]) -> dict:
     }
 
 
+def dataset_identity(card: dict) -> dict:
+    """What names a dataset: its task, its collection settings and when it was created."""
+    return {"task": card["task"], "collection": card["collection"], "created": card["created"]}
+
+
 def update_counts(card: dict) -> None:
     ids = card["episode_ids"]
     val = sum(is_val_episode(i) for i in ids)

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from worlddp.envs import keys
+from worlddp.envs.entities import ENTITY_WIDTH, EntityLayout, simulator_features
 from worlddp.envs.episodes import Episode
 from worlddp.envs.suites import (
     EpisodeSuite,
@@ -45,6 +46,8 @@ class OGBenchTask(gym.Env):
             worker of several); ``episode_index`` is always the index in the whole suite.
         render_masks: also render ``entity_masks`` (a segmentation pass, ~20 ms per frame on a CPU);
             when False the key holds zeros.
+        render: False observes no images at all (no ``pixels``, ``goal_pixels``, ``entity_masks``): the
+            entity-state track, physics only.
 
     Bool observations are emitted as uint8 (gymnasium has no bool Box); ``make_env`` casts them.
     The reward is the paper's success at the step (play and evaluation are reward-free otherwise).
@@ -61,6 +64,7 @@ class OGBenchTask(gym.Env):
         render_masks: bool = True,
         suite_start: int = 0,
         suite_stride: int = 1,
+        render: bool = True,
     ):
         if suite_start < 0 or suite_stride < 1:
             raise ValueError(f"suite_start={suite_start} must be >= 0 and suite_stride={suite_stride} >= 1")
@@ -74,7 +78,10 @@ class OGBenchTask(gym.Env):
         if episodes is not None:
             check_suite_fits(episodes, self.sim)
         self.suite = episodes
-        self.render_masks = render_masks
+        self.render_images = render
+        self.render_masks = render_masks and render
+        self.entity_layout = EntityLayout.of(self.task_spec, self.sim)
+        self._goal_features: np.ndarray | None = None
         self.episode: Episode | None = None
         self.goal_entity_labels: np.ndarray | None = None
         self._resets = 0
@@ -99,11 +106,17 @@ class OGBenchTask(gym.Env):
                 privileged[f"{prefix}button_states"] = _box((2,), np.int64, 0, 1)
                 privileged[f"{prefix}drawer_pos"] = _box((1,), np.float32)
                 privileged[f"{prefix}window_pos"] = _box((1,), np.float32)
+        entities = _box((len(self.task_spec.entities), ENTITY_WIDTH), np.float32)
+        images = {
+            keys.PIXELS: image,
+            keys.GOAL_PIXELS: image,
+            keys.ENTITY_MASKS: _box((len(self.task_spec.entities), size, size), np.uint8, 0, 1),
+        }
         return spaces.Dict(
             {
-                keys.PIXELS: image,
-                keys.GOAL_PIXELS: image,
-                keys.ENTITY_MASKS: _box((len(self.task_spec.entities), size, size), np.uint8, 0, 1),
+                **(images if self.render_images else {}),
+                keys.ENTITY_STATE: entities,
+                keys.GOAL_ENTITY_STATE: entities,
                 keys.CONTACT: _box((sim.num_objects,), np.uint8, 0, 1),
                 keys.SUCCESS: flag,
                 keys.SUCCESS_OGBENCH: flag,
@@ -141,7 +154,8 @@ class OGBenchTask(gym.Env):
         sim = self.sim
         sim.set_state(self.episode.goal)
         self._goal_objects = sim.object_state()
-        self._goal_pixels = channels_first(sim.render())
+        self._goal_features = simulator_features(self.entity_layout, sim).numpy()
+        self._goal_pixels = channels_first(sim.render()) if self.render_images else None
         self.goal_entity_labels = sim.render_labels() if self.render_masks else None
         sim.set_state(self.episode.start)
         sim.set_goal(self._goal_objects)
@@ -161,16 +175,22 @@ class OGBenchTask(gym.Env):
         return obs, float(obs[keys.SUCCESS][0]), False, False, {}
 
     # ------------------------------------------------------------------------------ observation
-    def _observe(self) -> dict:
-        sim, goal = self.sim, self._goal_objects
-        objects = sim.object_state()
-        result = self.task_spec.success(objects, goal)
-        num_entities = len(self.task_spec.entities)
+    def _images(self) -> dict:
+        """The current frame, the goal image and the entity masks (none when the env does not render)."""
+        if not self.render_images:
+            return {}
+        sim, num_entities = self.sim, len(self.task_spec.entities)
         if self.render_masks:
             labels = sim.render_labels()
             masks = (labels[None] == np.arange(num_entities, dtype=np.uint8)[:, None, None]).astype(np.uint8)
         else:
             masks = np.zeros((num_entities, sim.image_size, sim.image_size), dtype=np.uint8)
+        return {keys.PIXELS: channels_first(sim.render()), keys.GOAL_PIXELS: self._goal_pixels, keys.ENTITY_MASKS: masks}
+
+    def _observe(self) -> dict:
+        sim, goal = self.sim, self._goal_objects
+        objects = sim.object_state()
+        result = self.task_spec.success(objects, goal)
         state = sim.get_state()
         privileged = {
             "qpos": state.qpos.astype(np.float32),
@@ -184,9 +204,9 @@ class OGBenchTask(gym.Env):
                 privileged[f"{prefix}drawer_pos"] = np.array([obj.drawer_pos], dtype=np.float32)
                 privileged[f"{prefix}window_pos"] = np.array([obj.window_pos], dtype=np.float32)
         return {
-            keys.PIXELS: channels_first(sim.render()),
-            keys.GOAL_PIXELS: self._goal_pixels,
-            keys.ENTITY_MASKS: masks,
+            **self._images(),
+            keys.ENTITY_STATE: simulator_features(self.entity_layout, sim).numpy(),
+            keys.GOAL_ENTITY_STATE: self._goal_features,
             keys.CONTACT: sim.contacts().astype(np.uint8),
             keys.SUCCESS: np.array([result.success], dtype=np.uint8),
             keys.SUCCESS_OGBENCH: np.array([result.success_ogbench], dtype=np.uint8),

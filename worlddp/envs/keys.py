@@ -17,9 +17,14 @@ ee_pos                 (3,)                   float32  end-effector (pinch site)
 ee_yaw                 (1,)                   float32  end-effector yaw, radians
 ee_vel                 (3,)                   float32  end-effector linear velocity, m/s
 gripper_state          (1,)                   float32  0 fully open .. 1 fully closed
+entity_state           (E, 9)                 float32  raw entity features (``worlddp.envs.entities``)
+goal_entity_state      (E, 9)                 float32  the goal state's entity features
 episode_index          (1,)                   int64    index of the episode in the suite (or reset count)
 ("privileged", ...)                                    simulator and object state (below)
 =====================  =====================  =======  ===========================================
+
+An env made with ``render=False`` has no ``pixels``, ``goal_pixels`` or ``entity_masks`` (the entity-state
+track needs physics only).
 
 ``privileged``: ``qpos`` (nq,), ``qvel`` (nv,) float32; ``cube_pos`` / ``goal_cube_pos`` (num_cubes, 3)
 float32; scene tasks also ``button_states`` / ``goal_button_states`` (2,) int64 and ``drawer_pos``,
@@ -38,6 +43,8 @@ EE_POS = "ee_pos"
 EE_YAW = "ee_yaw"
 EE_VEL = "ee_vel"
 GRIPPER_STATE = "gripper_state"
+ENTITY_STATE = "entity_state"
+GOAL_ENTITY_STATE = "goal_entity_state"
 EPISODE_INDEX = "episode_index"
 
 PRIVILEGED = "privileged"

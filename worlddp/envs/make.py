@@ -29,6 +29,7 @@ def make_env(
     episodes: EpisodeSuite | str | Path | None = None,
     budget: int | None = None,
     render_masks: bool = True,
+    render: bool = True,
     suite_start: int = 0,
     suite_stride: int = 1,
     device: str | torch.device = "cpu",
@@ -47,6 +48,7 @@ def make_env(
         episodes: an ``EpisodeSuite`` or a manifest path to reset into, in order; None samples episodes.
         budget: steps before truncation; None takes the task's (200 / 600 / 200 / 400).
         render_masks: render ``entity_masks`` (segmentation pass); False fills it with zeros.
+        render: False renders nothing (no image keys): the entity-state track, physics only.
         suite_start, suite_stride: resets take the suite's episodes start, start + stride, ... (one of
             several evaluation workers).
         device: where the env's tensors live.
@@ -57,7 +59,7 @@ def make_env(
         raise ValueError(f"budget={budget} must be a positive number of steps")
     base = GymWrapper(
         OGBenchTask(
-            spec.name, image_size=image_size, look=look, episodes=episodes, render_masks=render_masks,
+            spec.name, image_size=image_size, look=look, episodes=episodes, render_masks=render_masks, render=render,
             suite_start=suite_start, suite_stride=suite_stride,
         ),
         device=device,
@@ -65,7 +67,7 @@ def make_env(
     env = TransformedEnv(
         base,
         Compose(
-            DTypeCastTransform(torch.uint8, torch.bool, in_keys=list(keys.BOOL_KEYS)),
+            DTypeCastTransform(torch.uint8, torch.bool, in_keys=[k for k in keys.BOOL_KEYS if render or k != keys.ENTITY_MASKS]),
             StepCounter(max_steps=budget),
             InitTracker(),
         ),

@@ -44,8 +44,8 @@ class Method:
     task: str
     policy: TensorDictModuleBase
     primer: object  # a TensorDictPrimer for the policy state
-    image_size: int
-    look: str
+    image_size: int | None  # None: states from the simulator (entity-state track), the envs render nothing
+    look: str | None
     decode_subgoal: Callable | None = None  # (K, N, d) slots -> (K, g, g) uint8 entity ids
     info: dict = field(default_factory=dict)
 
@@ -65,6 +65,9 @@ def device_name(device: str | None = None) -> str:
     return f"cpu: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (1 torch thread per worker)"
 
 
+UNRENDERED_SIZE = 64  # the simulator's image size when it never renders
+
+
 class _EnvFactory:
     """Picklable env constructor for collector workers (the method's env settings and policy-state
     primer, every ``stride``-th suite episode from ``start``)."""
@@ -74,9 +77,10 @@ class _EnvFactory:
         self.suite, self.budget, self.start, self.stride, self.seed = suite, budget, start, stride, seed
 
     def __call__(self):
+        render = self.image_size is not None
         env = make_env(
-            self.task, image_size=self.image_size, look=self.look, seed=self.seed, episodes=self.suite, budget=self.budget,
-            render_masks=False, suite_start=self.start, suite_stride=self.stride,
+            self.task, image_size=self.image_size if render else UNRENDERED_SIZE, look=self.look if render else "fast", seed=self.seed,
+            episodes=self.suite, budget=self.budget, render_masks=False, render=render, suite_start=self.start, suite_stride=self.stride,
         )
         env.append_transform(self.primer.clone())
         return env
@@ -129,7 +133,7 @@ def run_episodes(
                     continue  # a worker wrapped around to an episode another one ran
                 records[index] = _record(episode, index, suite)
                 bar.update(1)
-                if index < video_episodes:
+                if index < video_episodes and keys.PIXELS in episode.keys():  # no video without images
                     keep = [k for k in [*VIDEO_KEYS, SUBGOAL] if k in episode.keys(True, True)]
                     videos[index] = episode.select(*keep).clone()
     finally:

@@ -1,7 +1,7 @@
 """Evaluation of a trained world model: open-loop slot error against copying, at the training windows'
 random gaps and at the planner's own moves (T moves of ``gap`` steps, all slots and object slots alone),
 contact AUROC, and a picture of ground-truth frames beside the masks the OCE decoder reads from the
-predicted slots."""
+predicted slots (entity states: an object's track, true and predicted)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ from pathlib import Path
 import torch
 
 from worlddp.data.dataset import PlayData
+from worlddp.data.entity_states import is_entity_cache
 from worlddp.data.slots import load_oce_run, open_slots, run_slot_card
 from worlddp.envs import get_task, keys
-from worlddp.eval.figures import rollout_sheet
+from worlddp.eval.figures import line_chart, rollout_sheet
 from worlddp.modules.oce import SLOTS
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
 from worlddp.train.trainer import load_run, run_config
@@ -51,8 +52,8 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
     cfg = run_config(dynamics_run)
     slot_card = run_slot_card(cfg)
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
-    oce_cfg, oce, _, _ = load_oce_run(slot_card["source"]["run"])
-    data = PlayData(cfg.data, rendition=oce_cfg.rendition)
+    oce_cfg, oce = (None, None) if is_entity_cache(slot_card) else load_oce_run(slot_card["source"]["run"])[:2]
+    data = PlayData(cfg.data, rendition=None if oce_cfg is None else oce_cfg.rendition)
     data.join(open_slots(cfg.data, cfg.slots))
     split = "val" if len(data.slots("val")) else "train"
     window = min(cfg.dynamics.window, data.episode_len)
@@ -71,9 +72,25 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
         shown = windows[0][:4]
         latents, gaps = window_moves(model, shown)
         predicted = model.dynamics.rollout(shown[SLOTS][:, :1], latents, gaps)  # (4, T, N, d)
+    if oce is None:
+        object_track_chart(shown, predicted, gaps).save(out_dir / "rollout.png")
+        return metrics
+    with torch.no_grad():
         mask_logits, _ = oce.decoder(predicted.flatten(0, 1))
     grid = int(mask_logits.shape[-1] ** 0.5)
     labels = mask_logits.argmax(1).reshape(*predicted.shape[:2], grid, grid).numpy().astype("uint8")
     pixels = shown[keys.PIXELS][:, 1:].numpy()
     rollout_sheet(pixels, labels, scale=max(1, 128 // pixels.shape[-1])).save(out_dir / "rollout.png")
     return metrics
+
+
+def object_track_chart(shown, predicted: torch.Tensor, gaps: torch.Tensor):
+    """Entity states: the first object token's first column (a cube's normalised x) over each shown window,
+    ground truth beside the open-loop prediction, against the window's env steps."""
+    steps = gaps.cumsum(-1)  # (W, T)
+    series = {}
+    for w in range(min(2, len(predicted))):
+        xs = [0.0, *steps[w].tolist()]
+        series[f"window {w} truth"] = (xs, shown[SLOTS][w, :, FIRST_OBJECT_SLOT, 0].tolist())
+        series[f"window {w} predicted"] = (xs, [float(shown[SLOTS][w, 0, FIRST_OBJECT_SLOT, 0]), *predicted[w, :, FIRST_OBJECT_SLOT, 0].tolist()])
+    return line_chart("world model rollout: first object token, column 0 (normalised x), truth vs open loop", series)

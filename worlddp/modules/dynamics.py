@@ -60,7 +60,8 @@ class ActionEncoder(nn.Module):
 
 @dataclass(frozen=True)
 class CDiTConfig:
-    """Paper: depth 12, 4 heads, MLP ratio 2; hidden size = slot dim. ``max_context`` frames of history."""
+    """Paper: depth 12, 4 heads, MLP ratio 2; hidden size = slot dim. ``max_context`` frames of history.
+    ``hidden``: a width of its own, with linear maps in and out (small tokens: entity states)."""
 
     num_slots: int = 3
     slot_dim: int = 64
@@ -69,6 +70,11 @@ class CDiTConfig:
     heads: int = 4
     mlp_ratio: float = 2.0
     max_context: int = 4
+    hidden: int | None = None
+
+    @property
+    def width(self) -> int:
+        return self.hidden or self.slot_dim
 
 
 def _modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
@@ -122,13 +128,14 @@ class CDiT(nn.Module):
     def __init__(self, cfg: CDiTConfig):
         super().__init__()
         self.cfg = cfg
-        d = cfg.slot_dim
+        d = cfg.width
+        self.embed = nn.Identity() if d == cfg.slot_dim else nn.Linear(cfg.slot_dim, d)
         self.position = nn.Parameter(torch.randn(1, cfg.max_context, cfg.num_slots, d) * 0.02)  # (frame, slot)
         self.cond = nn.Sequential(nn.Linear(cfg.latent_dim + d, d), nn.SiLU(), nn.Linear(d, d))
         self.blocks = nn.ModuleList(CDiTBlock(d, cfg.heads, cfg.mlp_ratio) for _ in range(cfg.depth))
         self.final_norm = nn.LayerNorm(d, elementwise_affine=False)
         self.final_modulation = nn.Sequential(nn.SiLU(), nn.Linear(d, 2 * d))
-        self.final = nn.Linear(d, d)
+        self.final = nn.Linear(d, cfg.slot_dim)
         for layer in (self.final_modulation[1], self.final):
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
@@ -140,11 +147,12 @@ class CDiT(nn.Module):
                 f"CDiT built for up to {self.cfg.max_context} frames of {self.cfg.num_slots} x {self.cfg.slot_dim} slots, "
                 f"got {c} frames of {n} x {d}"
             )
-        tokens = frames + self.position[:, :c]
-        cond = self.cond(torch.cat([latents, gap_embedding(gaps, d)], dim=-1))  # (B, C, d)
+        width = self.cfg.width
+        tokens = self.embed(frames) + self.position[:, :c]  # (B, C, N, width)
+        cond = self.cond(torch.cat([latents, gap_embedding(gaps, width)], dim=-1))  # (B, C, width)
         frame_of = torch.arange(c, device=frames.device).repeat_interleave(n)  # token -> frame
         cross_mask = frame_of[None, :] > frame_of[:, None]  # True = blocked: key frame after query frame
-        context = tokens.reshape(b, c * n, d)
+        context = tokens.reshape(b, c * n, width)
         x = tokens
         for block in self.blocks:
             x = block(x, context, cond, cross_mask)

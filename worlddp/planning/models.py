@@ -41,8 +41,8 @@ class TrainedWorldModel:
     slot_card: dict  # num_slots and slot_dim of its states (and, for caches, their source)
     model: WorldModel  # .encoder: the action encoder, .dynamics: the CDiT
     state_encoder: nn.Module  # camera images -> its states
-    image_size: int  # the rendition its states were made from
-    look: str
+    image_size: int | None  # the rendition its states were made from (None: entity states, nothing rendered)
+    look: str | None
     object_tokens: bool  # states are robot, background and object slots
     contact_head: ContactHead | None = None
     contact_input: Callable | None = None

@@ -19,7 +19,7 @@ from torchrl.envs import TensorDictPrimer
 
 from worlddp.envs import keys
 from worlddp.modules.diffusion import DiffusionPolicy, policy_context
-from worlddp.policy.encoder import SlotEncoder
+from worlddp.policy.encoder import SlotEncoder, encoder_keys
 
 
 def synced_clock(device: torch.device) -> float:
@@ -55,7 +55,8 @@ IS_INIT = "is_init"
 class ChunkExecutor(TensorDictModuleBase):
     """Args:
         policy: a trained ``DiffusionPolicy`` (sampled with its EMA weights).
-        encoder: images -> slots (the OCE the policy was trained on).
+        encoder: observations -> states (the OCE the policy was trained on, or its cache's encoder); it
+            reads the keys ``encoder_keys`` names (images, or entity features).
         replan_every: actions played from each chunk before the next is sampled (<= the horizon).
         goal_key: where the goal slots come from. ``None``: the env's goal image, encoded at the
             first step of each episode; a key (e.g. a planner's current subgoal): read at each sampling.
@@ -72,8 +73,9 @@ class ChunkExecutor(TensorDictModuleBase):
             raise ValueError(f"replan_every={replan_every} must be in 1..{horizon} (the policy's horizon)")
         self.policy, self.encoder = policy.eval().compile_denoiser(compile), encoder.eval()
         self.goal_key, self.inference_steps = goal_key, inference_steps
-        goal_in = [keys.GOAL_PIXELS] if goal_key is None else [goal_key]
-        self.in_keys = [keys.PIXELS, keys.EE_POS, keys.EE_VEL, IS_INIT, CHUNK, STEP, GOAL_SLOTS, *goal_in]
+        self.observation_key, self.goal_observation_key = encoder_keys(encoder)
+        goal_in = [self.goal_observation_key] if goal_key is None else [goal_key]
+        self.in_keys = [self.observation_key, keys.EE_POS, keys.EE_VEL, IS_INIT, CHUNK, STEP, GOAL_SLOTS, *goal_in]
         self.out_keys = ["action", CHUNK, STEP, GOAL_SLOTS]
 
     def primer(self) -> TensorDictPrimer:
@@ -95,7 +97,7 @@ class ChunkExecutor(TensorDictModuleBase):
         goal = tensordict.get(GOAL_SLOTS)
         if self.goal_key is None:
             if is_init.any():
-                fresh = self.encoder(tensordict.get(keys.GOAL_PIXELS))
+                fresh = self.encoder(tensordict.get(self.goal_observation_key))
                 goal = torch.where(is_init[..., None], fresh, goal)
         else:
             goal = tensordict.get(self.goal_key)
@@ -104,7 +106,7 @@ class ChunkExecutor(TensorDictModuleBase):
         if due.any():
             lead = due.shape[:-1]
             context = policy_context(
-                self.encoder(tensordict.get(keys.PIXELS)).reshape(-1, *goal.shape[-2:]), goal.reshape(-1, *goal.shape[-2:]),
+                self.encoder(tensordict.get(self.observation_key)).reshape(-1, *goal.shape[-2:]), goal.reshape(-1, *goal.shape[-2:]),
                 tensordict.get(keys.EE_POS).reshape(-1, 3), tensordict.get(keys.EE_VEL).reshape(-1, 3),
             )
             sampled = self.policy.sample(context, self.inference_steps).reshape(*lead, *chunk.shape[-2:])

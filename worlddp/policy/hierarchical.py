@@ -30,6 +30,7 @@ from worlddp.planning import (
 )
 from worlddp.planning.cost import FIRST_OBJECT_SLOT, most_changed_object, object_slot_cost
 from worlddp.planning.seeds import KeypointSeeds
+from worlddp.policy.encoder import encoder_keys
 from worlddp.policy.executor import (
     IS_INIT,
     STEP,
@@ -160,7 +161,7 @@ class SubgoalScheduler(TensorDictModuleBase):
 
     Args:
         source: ``PlannedSubgoals`` (WorldDP) or ``GeneratedSubgoals`` (HECRL*).
-        encoder: images -> slots.
+        encoder: observations -> slots (images, or entity features: ``encoder_keys``).
         steps_per_subgoal: env steps each subgoal is tracked.
         behind_ratio: see above (None: never replan early).
         scored: the objects "most_changed" may choose (default: all).
@@ -175,7 +176,8 @@ class SubgoalScheduler(TensorDictModuleBase):
             raise ValueError(f"behind_ratio={behind_ratio} must be > 0 (or null: never replan early)")
         self.source, self.encoder = source, encoder.eval()
         self.steps_per_subgoal, self.horizon, self.behind_ratio, self.scored = int(steps_per_subgoal), source.horizon, behind_ratio, scored
-        self.in_keys = [keys.PIXELS, keys.GOAL_PIXELS, keys.EE_POS, keys.EE_VEL, IS_INIT, PLANNED, PLAN_START, INDEX, COUNT, STAGE, GOAL,
+        self.observation_key, self.goal_observation_key = encoder_keys(encoder)
+        self.in_keys = [self.observation_key, self.goal_observation_key, keys.EE_POS, keys.EE_VEL, IS_INIT, PLANNED, PLAN_START, INDEX, COUNT, STAGE, GOAL,
                         CHOSEN, START_DISTANCE, TARGET, STEP]
         self.out_keys = [PLANNED, PLAN_START, SUBGOAL, INDEX, COUNT, STAGE, GOAL, CHOSEN, START_DISTANCE, TARGET, PLAN_SECONDS, TRACKING,
                          PLAN_RATIO, STEP]
@@ -212,9 +214,9 @@ class SubgoalScheduler(TensorDictModuleBase):
         observe = init | (count.squeeze(-1) == 0)  # a new episode, or a subgoal's tracking just ended
         slots = torch.zeros_like(goal)
         if observe.any():
-            slots[observe] = self.encoder(flat(keys.PIXELS)[observe])
+            slots[observe] = self.encoder(flat(self.observation_key)[observe])
         if init.any():
-            goal[init] = self.encoder(flat(keys.GOAL_PIXELS)[init])
+            goal[init] = self.encoder(flat(self.goal_observation_key)[init])
             chosen[init] = most_changed_object(slots[init], goal[init], self.scored).unsqueeze(-1)
             start_distance[init] = object_distances(slots[init], goal[init])
             index[init], count[init], stage[init] = self.horizon, 0, 0

@@ -19,9 +19,9 @@ from worlddp.train.trainer import load_run, run_config
 class TrainedPolicy:
     task: str
     policy: DiffusionPolicy
-    encoder: nn.Module  # images -> the states it was trained on (a SlotEncoder, or a PatchEncoder)
-    image_size: int  # the rendition the OCE was trained on: evaluation envs must render the same
-    look: str
+    encoder: nn.Module  # observations -> the states it was trained on (a SlotEncoder, PatchEncoder or EntityStateEncoder)
+    image_size: int | None  # the rendition the OCE was trained on: evaluation envs must render the same (None: no images)
+    look: str | None
 
 
 def load_trained_policy(run: str | Path) -> TrainedPolicy:

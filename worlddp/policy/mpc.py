@@ -28,6 +28,7 @@ from worlddp.planning import (
     select_targets,
 )
 from worlddp.planning.seeds import KeypointSeeds
+from worlddp.policy.encoder import encoder_keys
 from worlddp.policy.executor import IS_INIT, flat_reader, synced_clock, write_flat
 from worlddp.policy.hierarchical import PLAN_SECONDS
 
@@ -62,7 +63,8 @@ class RecedingChunkMPC(TensorDictModuleBase):
             raise ValueError(f"the seeds make chunks of {seeds.gap} steps but the planner's are {self.chunk}")
         self.planner, self.encoder, self.seeds = planner, encoder.eval(), seeds
         self.target, self.execute, self.budget, self.num_objects = target, int(execute), budget, num_objects
-        self.in_keys = [keys.PIXELS, keys.GOAL_PIXELS, keys.EE_POS, IS_INIT, ACTIONS, STEP, LIMIT, CHUNKS, GOAL]
+        self.observation_key, self.goal_observation_key = encoder_keys(encoder)
+        self.in_keys = [self.observation_key, self.goal_observation_key, keys.EE_POS, IS_INIT, ACTIONS, STEP, LIMIT, CHUNKS, GOAL]
         self.out_keys = ["action", ACTIONS, STEP, LIMIT, CHUNKS, GOAL, PLAN_SECONDS]
 
     def primer(self) -> TensorDictPrimer:
@@ -74,9 +76,9 @@ class RecedingChunkMPC(TensorDictModuleBase):
         }
         return TensorDictPrimer(specs, default_value=0.0, expand_specs=True)
 
-    def _plan(self, pixels: torch.Tensor, goal: torch.Tensor, ee_pos: torch.Tensor, horizon: int) -> torch.Tensor:
-        """(horizon * chunk, 5) raw actions towards ``goal`` (N, d) from one image."""
-        slots = self.encoder(pixels[None])  # (1, N, d)
+    def _plan(self, observation: torch.Tensor, goal: torch.Tensor, ee_pos: torch.Tensor, horizon: int) -> torch.Tensor:
+        """(horizon * chunk, 5) raw actions towards ``goal`` (N, d) from one observation."""
+        slots = self.encoder(observation[None])  # (1, N, d)
         mask, ref = select_targets(slots, goal[None], self.target, self.num_objects)
         start = planning_start(slots[:, None], goal[None], mask, ref)
         if self.seeds is not None:
@@ -96,14 +98,14 @@ class RecedingChunkMPC(TensorDictModuleBase):
         actions, goal = flat(ACTIONS).clone(), flat(GOAL).clone()
         step, limit, chunks = flat(STEP).clone(), flat(LIMIT).clone(), flat(CHUNKS).clone()
         if init.any():
-            goal[init] = self.encoder(flat(keys.GOAL_PIXELS)[init])
+            goal[init] = self.encoder(flat(self.goal_observation_key)[init])
             step[init], limit[init], chunks[init] = 0, 0, 0
         seconds = torch.zeros(len(init), 1, device=goal.device)
         left = torch.full_like(chunks, self.horizon) if self.budget is None else self.budget - chunks
         for i in ((step >= limit) & (left > 0)).squeeze(-1).nonzero().squeeze(-1).tolist():
             horizon = min(self.horizon, int(left[i]))
             began = synced_clock(goal.device)
-            plan = self._plan(flat(keys.PIXELS)[i], goal[i], flat(keys.EE_POS)[i], horizon)
+            plan = self._plan(flat(self.observation_key)[i], goal[i], flat(keys.EE_POS)[i], horizon)
             seconds[i] = synced_clock(goal.device) - began
             actions[i] = 0.0
             actions[i, : len(plan)] = plan

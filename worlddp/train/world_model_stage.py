@@ -101,7 +101,8 @@ def build_world_model(cfg: DictConfig, slot_card: dict) -> WorldModel:
     return WorldModel(
         ActionEncoder(ActionEncoderConfig(**OmegaConf.to_container(cfg.action_encoder))),
         CDiT(CDiTConfig(num_slots=slot_card["num_slots"], slot_dim=slot_card["slot_dim"], latent_dim=cfg.action_encoder.latent_dim,
-                        depth=dyn.depth, heads=dyn.heads, mlp_ratio=dyn.mlp_ratio, max_context=dyn.n_frames - 1)),
+                        depth=dyn.depth, heads=dyn.heads, mlp_ratio=dyn.mlp_ratio, max_context=dyn.n_frames - 1,
+                        hidden=dyn.get("hidden"))),
     )
 
 

@@ -1,0 +1,128 @@
+"""Entity-state cache: one token per entity from the privileged state of every frame, normalised, as the
+states of the entity-state track (no rendering, no OCE).
+
+It is written in the slot-cache format (``DIR/slots/entities-<dataset>/``, ``slots`` (E, 9) float32,
+``slots.json`` with ``num_slots`` = E and ``slot_dim`` = 9), so the dynamics, contact and policy stages
+train on it unchanged (``slots=entities-...``). Its card's source names the dataset it was made from and
+holds the normalisation: per column a mean, and one scale per group of columns of an entity (position,
+yaw, gripper, velocity; see ``worlddp.envs.entities``), so that distances stay isotropic in space.
+``EntityStateEncoder`` applies the same normalisation to an env's ``entity_state`` at run time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import torch
+import torch.nn as nn
+from tensordict import TensorDict
+from tqdm import tqdm
+
+from worlddp.data.dataset import PlayData
+from worlddp.data.slots import SLOT_CARD, SLOT_DIR
+from worlddp.data.storage import DerivedColumns, dataset_identity
+from worlddp.envs import get_task, keys
+from worlddp.envs.entities import ENTITY_WIDTH, EntityLayout, entity_features
+from worlddp.modules.oce import SLOTS
+
+ENTITIES = "entities"  # the ``kind`` of an entity-state cache's source
+COLUMN_GROUPS = {  # columns of each entity kind that share one scale
+    "robot": [[0, 1, 2], [3, 4], [5], [6, 7, 8]],
+    "cube": [[0, 1, 2], [3, 4]],
+    "other": [[0]],  # buttons, drawer, window
+}
+MIN_SCALE = 1e-6  # columns that never change (the background, the padding) are left unscaled
+
+
+def _groups(entity: str) -> list[list[int]]:
+    if entity == "background":
+        return []
+    return COLUMN_GROUPS["robot" if entity == "robot" else "cube" if entity.startswith("cube") else "other"]
+
+
+def stored_features(data: PlayData, layout: EntityLayout, rows: torch.Tensor) -> torch.Tensor:
+    """(R, E, ENTITY_WIDTH) raw entity features of stored frames ``rows``."""
+    frame = data.storage[rows]
+    scene = {}
+    if get_task(data.task).is_scene:
+        scene = {"button_states": frame[keys.BUTTON_STATES], "drawer_pos": frame[keys.DRAWER_POS], "window_pos": frame[keys.WINDOW_POS]}
+    return entity_features(layout, frame[keys.EE_POS], frame[keys.EE_YAW], frame[keys.EE_VEL], frame[keys.GRIPPER_STATE], frame[keys.QPOS], **scene)
+
+
+def normalisation(features: torch.Tensor, entities: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(mean, scale), each (E, ENTITY_WIDTH), of features (R, E, ENTITY_WIDTH): the column means, and per
+    group of columns the root mean variance (1 where a column never changes)."""
+    mean, var = features.mean(0), features.var(0)
+    scale = torch.ones_like(mean)
+    for e, entity in enumerate(entities):
+        for columns in _groups(entity):
+            scale[e, columns] = var[e, columns].mean().sqrt()
+    return mean, torch.where(scale < MIN_SCALE, torch.ones_like(scale), scale)
+
+
+class EntityStateEncoder(nn.Module):
+    """(..., E, 9) raw entity features (an env's ``entity_state``) -> (..., E, 9) normalised tokens."""
+
+    in_key, goal_key = keys.ENTITY_STATE, keys.GOAL_ENTITY_STATE
+
+    def __init__(self, mean: torch.Tensor, scale: torch.Tensor):
+        super().__init__()
+        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
+        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
+
+    @torch.no_grad()
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return (features.float() - self.mean) / self.scale
+
+    @property
+    def slot_shape(self) -> tuple[int, int]:
+        return tuple(self.mean.shape)
+
+
+def _layout(task: str) -> EntityLayout:
+    spec = get_task(task)
+    simulator = spec.make_simulator(image_size=64, look="fast")  # compiled, never rendered
+    try:
+        return EntityLayout.of(spec, simulator)
+    finally:
+        simulator.close()
+
+
+STATS_ROWS = 200_000  # frames the normalisation is computed from (evenly spaced over the train episodes)
+
+
+def encode_entity_states(root: str | Path, progress: bool = True) -> Path:
+    """Write the normalised entity tokens of every stored frame of ``root``; returns the cache dir. The
+    dataset must be complete: its normalisation is computed once, from its train episodes."""
+    root = Path(root)
+    data = PlayData(root)
+    if not data.card["counts"].get("complete"):
+        raise ValueError(f"{root} is not completely collected ({data.card['counts'].get('episodes')} of "
+                         f"{data.card['collection']['episodes']} episodes): finish recipes/collect.py first (it resumes)")
+    layout = _layout(data.task)
+    length = data.episode_len
+    train_rows = (data.slots("train")[:, None] * length + torch.arange(length)).reshape(-1)
+    sample = train_rows[torch.linspace(0, len(train_rows) - 1, min(STATS_ROWS, len(train_rows))).long()]
+    mean, scale = normalisation(stored_features(data, layout, sample), layout.entities)
+    dataset = dataset_identity(data.card)
+    identity = {"kind": ENTITIES, "dataset": dataset, "entities": list(layout.entities), "mean": mean.tolist(), "scale": scale.tolist()}
+    digest = hashlib.sha256(json.dumps(dataset, sort_keys=True).encode()).hexdigest()[:12]
+    directory = root / SLOT_DIR / f"{ENTITIES}-{digest}"
+    cache = DerivedColumns(directory, SLOT_CARD, identity, data.card["collection"]["episodes"], length,
+                           num_slots=len(layout.entities), slot_dim=ENTITY_WIDTH)
+    encoder = EntityStateEncoder(mean, scale)
+    for slot in tqdm(cache.pending(len(data.episode_ids)), desc=f"encode {directory.name}", unit="ep", disable=not progress):
+        rows = torch.arange(slot * length, (slot + 1) * length)
+        cache.commit(slot, TensorDict({SLOTS: encoder(stored_features(data, layout, rows))}, batch_size=[length]))
+    return directory
+
+
+def is_entity_cache(slot_card: dict) -> bool:
+    return slot_card["source"].get("kind") == ENTITIES
+
+
+def load_entity_encoder(source: dict) -> EntityStateEncoder:
+    """The normalisation an entity-state cache was made with."""
+    return EntityStateEncoder(torch.tensor(source["mean"]), torch.tensor(source["scale"])).eval()
