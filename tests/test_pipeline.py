@@ -84,3 +84,29 @@ def test_the_device_goes_to_the_model_stages_and_not_into_their_settings(tmp_pat
     records = run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None)  # now on the CPU
     assert {r["status"] for r in records} == {"skipped"}, "a pipeline begun on a GPU continues on the CPU"
     assert len(calls.read_text().splitlines()) == len(records), "and runs nothing again"
+
+
+def test_the_entity_state_pipeline_renders_nothing_and_reports_worlddp_and_dp(tmp_path):
+    root = tmp_path / "run"
+    result = run_script("recipes/pipeline.py", "experiment=state-micro", f"hydra.run.dir={root}", timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    stages = [line.split(": running")[0].split("] ")[1] for line in result.stdout.splitlines() if ": running" in line]
+    assert stages == ["collect", "encode", "dynamics", "contact", "policy", "evaluate_wm", "suite-cube-single-trajectory",
+                      "eval-cube-single-trajectory-worlddp-pf", "eval-cube-single-trajectory-dp"]
+    assert not (root / "data" / "renditions").exists() and [p.name[:9] for p in (root / "data" / "slots").iterdir()] == ["entities-"]
+    metrics = json.loads((root / "eval-cube-single-trajectory-worlddp-pf" / "metrics.json").read_text())
+    assert metrics["object_states"] and metrics["plans"] >= 1 and not list((root / "eval-cube-single-trajectory-worlddp-pf").glob("*.gif"))
+    assert (root / "evaluate_wm" / "rollout.png").exists() and "| WorldDP |" in (root / "report.md").read_text()
+
+
+@pytest.mark.parametrize("experiment", ["state-cube-single", "state-cube-triple", "state-scene-direct", "state-scene-composite"])
+def test_the_state_experiments_pass_their_dry_run_with_ten_times_the_tiny_frames(experiment):
+    from worlddp.pipeline import _value
+    from worlddp.pipeline_dry_run import composed, dry_run
+
+    exp = composed("pipeline", [f"experiment={experiment}"], resolve=False).experiment
+    tiny = composed("pipeline", ["experiment=tiny"], resolve=False).experiment
+    frames = lambda e: int(_value(list(e.collect), "episodes", "0")) * int(_value(list(e.collect), "episode_len", "200"))  # noqa: E731
+    assert frames(exp) >= 10 * frames(tiny)
+    rows = dry_run(exp, log=lambda line: None)
+    assert not any(r["stage"] == "oce" for r in rows) and any(r["stage"] == "dynamics" for r in rows)

@@ -118,12 +118,60 @@ def comparison_table(runs: list[dict], key: str = "success") -> tuple[str, dict]
     return "\n".join(lines) + "\n", table
 
 
+PAPER_COLUMNS = (  # (heading, task, metric) of the paper's two result tables, side by side
+    ("Cube-Single", "cube-single", "success"),
+    ("Cube-Triple 1-cube", "cube-triple", "at_least_1_cubes"),
+    ("Cube-Triple 2-cubes", "cube-triple", "at_least_2_cubes"),
+    ("Cube-Triple 3-cubes", "cube-triple", "at_least_3_cubes"),
+    ("Scene-Direct button", "scene-direct", "success_button"),
+    ("Scene-Direct drawer", "scene-direct", "success_drawer"),
+    ("Scene-Direct window", "scene-direct", "success_window"),
+    ("Scene-Direct average", "scene-direct", "success"),
+    ("Scene-Composite button press", "scene-composite", "button_press"),
+    ("Scene-Composite full task", "scene-composite", "success"),
+)
+PAPER_RESULTS = {  # the paper's Tables 1 and 2 (success %, 50 episodes per task), in PAPER_COLUMNS' order
+    "DINO-WM": (0, 62, 10, 0, 25, 23.53, 5.88, 18, 8, 0),
+    "LeWM": (0, 74, 8, 0, 12.5, 11.76, 23.53, 16, 4, 0),
+    "HECRL*": (98, 78, 34, 12, 31.25, 52.94, 5.88, 30, 60, 18),
+    "DP40": (0, 42, 12, 0, 87.5, 35.29, 11.76, 44, 64, 0),
+    "DP100": (98, 90, 32, 4, 50, 23.53, 5.88, 26, 78, 14),
+    "WorldDP": (72, 100, 72, 30, 81.25, 76.47, 64.71, 74, 60, 20),
+}
+
+
+def paper_layout_table(runs: list[dict]) -> str:
+    """Success (%) of the trajectory-suite runs in the paper's layout (cube-triple at least 1 / 2 / 3 cubes,
+    scene-direct per category, scene-composite button press and full task), each cell ``ours (paper)``."""
+    cells: dict[str, dict[int, float]] = {}
+    for r in runs:
+        if r.get("suite_kind", "trajectory") != "trajectory":
+            continue
+        for c, (_, task, metric) in enumerate(PAPER_COLUMNS):
+            if r["task"] == task and r.get(metric) is not None:
+                cells.setdefault(method_label(r), {})[c] = 100 * r[metric]
+    rank = lambda label: ROW_ORDER.index(label) if label in ROW_ORDER else len(ROW_ORDER)  # noqa: E731
+    lines = ["| method | " + " | ".join(h for h, _, _ in PAPER_COLUMNS) + " |", "|---|" + "---|" * len(PAPER_COLUMNS)]
+    for label in sorted(set(cells) | set(PAPER_RESULTS), key=rank):
+        ours, paper = cells.get(label, {}), PAPER_RESULTS.get(label)
+        row = [f"{ours[c]:.0f}" if c in ours else "–" for c in range(len(PAPER_COLUMNS))]
+        if paper is not None:
+            row = [f"{cell} ({p:g})" for cell, p in zip(row, paper)]
+        lines.append(f"| {label} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_report(run_dirs: list[Path], out_dir: Path) -> str:
     runs = gather(run_dirs)
     if not runs:
         raise FileNotFoundError(f"no evaluation metrics.json under {', '.join(map(str, run_dirs))}; run recipes/evaluate.py first")
     text, table = comparison_table(runs)
-    (out_dir / "report.md").write_text(f"Success rate (%), paper criterion, {len(runs)} runs\n\n" + text)
+    layout = paper_layout_table(runs)
+    (out_dir / "report.md").write_text(
+        f"Success rate (%), paper criterion, {len(runs)} runs\n\n{text}\n"
+        f"In the paper's layout (trajectory suites; in brackets the paper's own numbers, 224 px, 50 episodes):\n\n{layout}\n"
+        f"Where the episodes fail:\n\n{diagnostics_table(runs)}"
+    )
     names = [f"{label} / {task}" for label, row in table.items() for task in row]
     values = [row[task] / 100 for row in table.values() for task in row]
     bar_chart("success rate (paper criterion)", names, values).save(out_dir / "report.png")

@@ -1,0 +1,219 @@
+"""The entity-state track: token layout and normalisation for every task, the entity-token cache (the
+env and the cache agree; a cache of another dataset is refused), and the hierarchical policy on entity
+states under ``env.rollout`` and a collector, nothing rendered."""
+
+from __future__ import annotations
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from worlddp.data.collect import CollectionConfig, collect
+from worlddp.data.dataset import PlayData
+from worlddp.data.entity_states import (
+    EntityStateEncoder,
+    encode_entity_states,
+    normalisation,
+    stored_features,
+)
+from worlddp.data.slots import SLOT_CARD, open_slots, run_slot_card
+from worlddp.data.storage import CARD, DatasetMismatch, load_card, read_json, update_counts, write_json_atomic
+from worlddp.envs import TASKS, SimState, get_task, keys, make_env
+from worlddp.envs.entities import ENTITY_WIDTH, EntityLayout, entity_features, simulator_features
+from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
+from worlddp.modules.dynamics import CDiT, CDiTConfig, ContactHead, ContactHeadConfig
+from worlddp.modules.oce import SLOTS
+from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
+from worlddp.planning.latent_env import LatentEnv
+from worlddp.policy import ChunkExecutor
+from worlddp.policy.encoder import load_state_encoder
+from worlddp.policy.hierarchical import (
+    DEFAULT_STAGES,
+    PLAN_SECONDS,
+    SUBGOAL,
+    HierarchicalPolicy,
+    PlannedSubgoals,
+    SubgoalScheduler,
+    scored_objects,
+)
+from worlddp.train.world_model_stage import flatten_slots
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_an_unrendered_env_observes_one_token_per_entity_in_slot_order(task):
+    env = make_env(task, seed=0, budget=3, render=False)
+    td = env.reset()
+    spec = get_task(task)
+    assert keys.PIXELS not in td.keys() and keys.ENTITY_MASKS not in td.keys()
+    tokens, goal = td[keys.ENTITY_STATE], td[keys.GOAL_ENTITY_STATE]
+    assert tokens.shape == goal.shape == (len(spec.entities), ENTITY_WIDTH)
+    assert torch.allclose(tokens[0, :3], td[keys.EE_POS]) and torch.allclose(tokens[0, 5:6], td[keys.GRIPPER_STATE])
+    assert torch.allclose(tokens[0, 3:5], torch.cat([td[keys.EE_YAW].sin(), td[keys.EE_YAW].cos()]), atol=1e-6)
+    assert tokens[1].abs().sum() == 0, "the background token is constant"
+    cubes = [i for i, name in enumerate(spec.objects) if name.startswith("cube")]
+    assert torch.allclose(tokens[[2 + i for i in cubes], :3], td[keys.CUBE_POS], atol=1e-6)
+    assert torch.allclose(goal[[2 + i for i in cubes], :3], td[keys.GOAL_CUBE_POS], atol=1e-6)
+    if spec.is_scene:
+        assert tokens[[3, 4], 0].tolist() == td[keys.BUTTON_STATES].float().tolist()
+        assert tokens[5, 0] == td[keys.DRAWER_POS][0] and tokens[6, 0] == td[keys.WINDOW_POS][0]
+        assert tokens[3:, 1:].abs().sum() == 0, "buttons, drawer and window use one column, the rest is padding"
+    step = env.rand_step(td)
+    assert torch.equal(step["next", keys.GOAL_ENTITY_STATE], goal), "the goal's tokens stay for the episode"
+    env.close()
+
+
+def test_a_known_state_gives_known_tokens():
+    layout = EntityLayout(get_task("scene-direct").entities, cube_qpos=(2,))
+    yaw = math.radians(30)
+    qpos = torch.zeros(9)
+    qpos[2:5] = torch.tensor([0.4, -0.1, 0.02])
+    qpos[5:9] = torch.tensor([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])  # (w, x, y, z): 30 degrees about z
+    tokens = entity_features(layout, [0.1, 0.2, 0.3], [math.pi / 2], [0.0, 0.5, -0.5], [0.25], qpos,
+                             button_states=[1, 0], drawer_pos=[-0.16], window_pos=[0.2])
+    assert tokens.shape == (7, ENTITY_WIDTH)
+    expected = torch.tensor([
+        [0.1, 0.2, 0.3, 1.0, 0.0, 0.25, 0.0, 0.5, -0.5],  # robot: position, sin / cos yaw, gripper, velocity
+        [0.0] * 9,  # background
+        [0.4, -0.1, 0.02, math.sin(4 * yaw), math.cos(4 * yaw), 0, 0, 0, 0],  # cube: position, sin / cos of 4 x yaw
+        [1.0, 0, 0, 0, 0, 0, 0, 0, 0], [0.0] * 9,  # the two buttons
+        [-0.16, 0, 0, 0, 0, 0, 0, 0, 0], [0.2, 0, 0, 0, 0, 0, 0, 0, 0],  # drawer, window
+    ])
+    assert torch.allclose(tokens, expected, atol=1e-6)
+
+
+def test_normalisation_scales_groups_of_columns_alike_and_leaves_constant_ones_alone():
+    entities = ("robot", "background", "cube")
+    features = torch.zeros(4, 3, ENTITY_WIDTH)
+    features[:, 2, 0] = torch.tensor([0.0, 1.0, 2.0, 3.0])  # the cube moves along x only
+    features[:, 0, 5] = torch.tensor([0.0, 0.0, 1.0, 1.0])  # the gripper opens and closes
+    mean, scale = normalisation(features, entities)
+    x_var = features[:, 2, 0].var()
+    assert torch.allclose(scale[2, :3], (x_var / 3).sqrt().expand(3)), "x, y, z share one scale: distances stay isotropic"
+    assert torch.allclose(scale[0, 5], features[:, 0, 5].var().sqrt())
+    assert scale[1].tolist() == [1.0] * ENTITY_WIDTH and scale[2, 5:].tolist() == [1.0] * 4, "constant columns are not scaled"
+    assert mean[2, 0] == 1.5
+    tokens = EntityStateEncoder(mean, scale)(features)
+    assert torch.allclose(tokens.mean(0)[2, 0], torch.tensor(0.0)) and tokens[:, 1].abs().sum() == 0
+
+
+@pytest.fixture(scope="module")
+def entity_dataset(tmp_path_factory):
+    """(a 2 x 24 cube-single play dataset, its entity cache name), never rendered."""
+    root = tmp_path_factory.mktemp("entities") / "ds"
+    collect(root, CollectionConfig("cube-single", episodes=2, episode_len=24), progress=False)
+    return root, encode_entity_states(root, progress=False).name
+
+
+def test_the_cache_holds_the_normalised_tokens_an_env_observes_in_the_same_state(entity_dataset):
+    root, name = entity_dataset
+    card = read_json(root / "slots" / name / SLOT_CARD)
+    encoder, image_size, look = load_state_encoder(root, card)
+    assert (image_size, look) == (None, None) and encoder.slot_shape == (3, ENTITY_WIDTH)
+    assert (card["num_slots"], card["slot_dim"]) == (3, ENTITY_WIDTH) and card["source"]["entities"] == ["robot", "background", "cube"]
+    data, cache = PlayData(root), open_slots(root, name)
+    env = make_env("cube-single", seed=0, render=False)
+    sim = env.base_env._env.sim
+    layout = EntityLayout.of(get_task("cube-single"), sim)
+    for row in (0, 7, 30):
+        frame = data.storage[row]
+        sim.set_state(SimState(frame[keys.QPOS].double().numpy(), frame[keys.QVEL].double().numpy()))
+        stored = stored_features(data, layout, torch.tensor([row]))[0]
+        # A stepped frame's site positions and velocities lag its qpos by one physics substep (2 ms; mj_step computes
+        # kinematics before integrating), a state put back by set_state has them up to date: sub-millimetre differences.
+        assert torch.allclose(simulator_features(layout, sim), stored, atol=0.02)
+        assert torch.allclose(encoder(stored), cache[SLOTS][row], atol=1e-6)
+    env.close()
+
+
+def test_a_cache_of_another_dataset_is_refused_and_an_incomplete_dataset_is_not_encoded(entity_dataset, tmp_path):
+    root, name = entity_dataset
+    other = tmp_path / "other"
+    collect(other, CollectionConfig("cube-single", episodes=2, episode_len=24, seed=1), progress=False)
+    shutil.copytree(root / "slots" / name, other / "slots" / name)
+    with pytest.raises(DatasetMismatch, match="made from another dataset"):
+        open_slots(other, name)
+    with pytest.raises(DatasetMismatch, match="made from another dataset"):
+        run_slot_card(type("Cfg", (), {"data": str(other), "slots": name})())
+    card = load_card(other)  # a collection killed before its last episode was listed
+    card["episode_ids"].pop()
+    update_counts(card)
+    write_json_atomic(other / CARD, card)
+    with pytest.raises(ValueError, match="not completely collected"):
+        encode_entity_states(other, progress=False)
+
+
+def tiny_state_worlddp(task: str, encoder: EntityStateEncoder) -> HierarchicalPolicy:
+    """Untrained, tiny models on entity tokens (9-d, a 16-wide CDiT)."""
+    torch.manual_seed(0)
+    n = len(get_task(task).entities)
+    cdit = CDiT(CDiTConfig(num_slots=n, slot_dim=ENTITY_WIDTH, latent_dim=4, depth=1, heads=2, max_context=1, hidden=16))
+    cost = ObjectCentricCost(ContactHead(ContactHeadConfig(hidden=8, num_objects=n - 2), n * ENTITY_WIDTH), flatten_slots, 0.1)
+    planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, cost, latent_dim=4, gap=5), 2, 1, 8, 2)
+    scheduler = SubgoalScheduler(PlannedSubgoals(planner, DEFAULT_STAGES[task]), encoder, 3, scored=scored_objects(task))
+    dp = DiffusionPolicy(DiffusionPolicyConfig(num_slots=n, slot_dim=ENTITY_WIDTH, horizon=4, hidden=16, depth=1, heads=2, inference_steps=2))
+    return HierarchicalPolicy(scheduler, ChunkExecutor(dp, encoder, goal_key=SUBGOAL))
+
+
+def _unit_encoder(task: str) -> EntityStateEncoder:
+    shape = (len(get_task(task).entities), ENTITY_WIDTH)
+    return EntityStateEncoder(torch.zeros(shape), torch.ones(shape))
+
+
+@pytest.mark.parametrize("task", ["cube-single", "scene-composite"])
+def test_the_hierarchical_policy_runs_on_entity_states_under_rollout_without_rendering(task, monkeypatch):
+    from worlddp.envs.simulator import Simulator
+
+    def no_rendering(*_):
+        raise AssertionError("the entity-state track rendered a frame")
+
+    monkeypatch.setattr(Simulator, "render", no_rendering)
+    monkeypatch.setattr(Simulator, "render_labels", no_rendering)
+    encoder = _unit_encoder(task)
+    policy = tiny_state_worlddp(task, encoder)
+    env = make_env(task, seed=0, budget=7, render=False)
+    env.append_transform(policy.primer())
+    rollout = env.rollout(7, policy)
+    assert (rollout[PLAN_SECONDS].squeeze(-1) > 0).nonzero().flatten().tolist() == [0, 6]
+    assert rollout[SUBGOAL].shape == (7, len(get_task(task).entities), ENTITY_WIDTH)
+    assert rollout["action"].abs().max() <= 1 and np.isfinite(rollout["action"].numpy()).all()
+    env.close()
+
+
+def test_the_hierarchical_policy_on_entity_states_runs_in_a_collector():
+    from torchrl.collectors import Collector
+
+    encoder = _unit_encoder("cube-single")
+    policy = tiny_state_worlddp("cube-single", encoder)
+
+    def env_factory():
+        env = make_env("cube-single", seed=0, budget=6, render=False)
+        env.append_transform(policy.primer())
+        return env
+
+    collector = Collector(env_factory, policy, frames_per_batch=6, total_frames=12)
+    batches = list(collector)
+    collector.shutdown()
+    assert len(batches) == 2 and all(keys.PIXELS not in b.keys() for b in batches)
+    assert [int(b[PLAN_SECONDS].gt(0).sum()) for b in batches] == [1, 1], "one plan of 2 x 3 steps per 6-step episode"
+
+
+def test_the_report_puts_the_four_tasks_in_the_papers_layout_beside_its_numbers():
+    from worlddp.eval.report import PAPER_COLUMNS, paper_layout_table
+
+    base = {"method": "worlddp", "planner": "pf", "suite_kind": "trajectory", "episodes": 50}
+    runs = [
+        base | {"task": "cube-single", "success": 0.62},
+        base | {"task": "cube-triple", "success": 0.1, "at_least_1_cubes": 0.9, "at_least_2_cubes": 0.4, "at_least_3_cubes": 0.1},
+        base | {"task": "scene-direct", "success": 0.5, "success_button": 0.75, "success_drawer": 0.5, "success_window": None},
+        base | {"task": "scene-composite", "success": 0.0, "button_press": 0.25},
+        base | {"task": "cube-single", "success": 0.99, "suite_kind": "layout"},  # not the paper's protocol: left out
+        {"method": "dp", "policy_horizon": 40, "suite_kind": "trajectory", "task": "cube-single", "success": 0.3},
+    ]
+    lines = {line.split(" | ")[0].strip("| "): line for line in paper_layout_table(runs).splitlines()}
+    assert lines["method"].count("|") == len(PAPER_COLUMNS) + 2
+    assert lines["WorldDP"] == "| WorldDP | 62 (72) | 90 (100) | 40 (72) | 10 (30) | 75 (81.25) | 50 (76.47) | – (64.71) | 50 (74) | 25 (60) | 0 (20) |"
+    assert lines["DP40"].startswith("| DP40 | 30 (0) | – (42) |")
+    assert lines["LeWM"].startswith("| LeWM | – (0) |"), "the paper's rows without runs of ours stay, for comparison"
