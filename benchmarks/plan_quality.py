@@ -17,8 +17,8 @@ import sys
 from dataclasses import replace
 
 import torch
-from timing import print_table
 from omegaconf import OmegaConf
+from timing import print_table
 
 import worlddp  # noqa: F401
 from worlddp.data.dataset import PlayData
@@ -27,9 +27,17 @@ from worlddp.envs import keys
 from worlddp.eval.planning import plan_latent_distance
 from worlddp.modules.oce import SLOTS
 from worlddp.pipeline_dry_run import composed
-from worlddp.planning import INIT_MEANS, PLAN, PLAN_COST, PlannerConfig, make_planner, planning_start, select_targets
+from worlddp.planning import (
+    INIT_MEANS,
+    PLAN,
+    PLAN_COST,
+    PlannerConfig,
+    make_planner,
+    planning_start,
+    select_targets,
+)
 from worlddp.planning.cost import object_slot_cost
-from worlddp.planning.models import load_world_model
+from worlddp.runs.loaders import load_world_model
 
 VARIANTS = {  # name: (planner, search inside the latent prior)
     "PF, prior": ("pf", True),

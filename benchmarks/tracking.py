@@ -14,22 +14,22 @@ from __future__ import annotations
 import argparse
 import statistics
 
-import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before torchrl's env stack imports mujoco)
 import numpy as np
 import torch
-from timing import print_table
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
+from timing import print_table
 from torchrl.data import Unbounded
 from torchrl.envs import TensorDictPrimer
 
+import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before torchrl's env stack imports mujoco)
 from worlddp.data.dataset import PlayData
 from worlddp.data.play_suite import play_suite
 from worlddp.data.storage import STATES
 from worlddp.envs import keys, make_env
-from worlddp.planning.models import load_world_model
-from worlddp.policy import ChunkExecutor, load_trained_policy
+from worlddp.policy import ChunkExecutor
 from worlddp.policy.hierarchical import SUBGOAL
+from worlddp.runs.loaders import load_trained_policy, load_world_model
 
 
 class FixedGoal(TensorDictModuleBase):

@@ -18,6 +18,7 @@ from worlddp.data.entity_states import encode_entity_states
 from worlddp.data.patch_states import encode_patch_states
 from worlddp.data.slots import encode_slots
 from worlddp.modules.backbones import make_backbone
+from worlddp.runs.loaders import load_oce_run
 
 
 @hydra.main(config_path="../conf", config_name="encode", version_base="1.3")
@@ -26,7 +27,7 @@ def main(cfg: DictConfig):
     if cfg.states == "slots":
         if cfg.run is None:
             raise ValueError("states=slots needs run=OCE_RUN (a finished recipes/train.py stage=oce run)")
-        directory = encode_slots(cfg.data, cfg.run, batch_size=cfg.batch_size, device=cfg.device)
+        directory = encode_slots(cfg.data, cfg.run, load_oce_run(cfg.run), batch_size=cfg.batch_size, device=cfg.device)
     elif cfg.states == "patches":
         backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
         directory = encode_patch_states(cfg.data, cfg.rendition, backbone, cfg.pool, cfg.backbone.weights)

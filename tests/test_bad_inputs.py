@@ -14,7 +14,8 @@ from worlddp.data.collect import CollectionConfig
 from worlddp.data.dataset import PlayData
 from worlddp.envs import OGBenchTask
 from worlddp.planning import PlannerConfig
-from worlddp.train.trainer import TrainConfig, read_checkpoint, run_config, same_path
+from worlddp.runs.reading import read_checkpoint, run_config, same_path
+from worlddp.train.trainer import TrainConfig
 
 from .conftest import TEST_IMAGE_SIZE
 
@@ -88,7 +89,7 @@ def test_sampling_refuses_empty_batches_and_horizons_longer_than_the_episodes(ti
 
 
 def test_a_run_of_the_wrong_stage_is_named_with_the_stage_it_should_be(tiny_runs):
-    from worlddp.policy.loading import load_trained_policy
+    from worlddp.runs.loaders import load_trained_policy
 
     with pytest.raises(ValueError, match=f"{tiny_runs.oce} is a stage=oce run; pass a recipes/train.py run of stage=policy"):
         load_trained_policy(tiny_runs.oce)

@@ -8,7 +8,6 @@ import json
 import pytest
 import torch
 
-from worlddp.data.patch_states import pool_patches
 from worlddp.data.samplers import DynamicsWindowSampler
 from worlddp.modules.dynamics import (
     ActionEncoder,
@@ -17,6 +16,7 @@ from worlddp.modules.dynamics import (
     CDiTConfig,
 )
 from worlddp.modules.lewm import sigreg
+from worlddp.modules.state_encoders import pool_patches
 from worlddp.planning import CEMPlanner, select_targets
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy.mpc import CHUNKS, RecedingChunkMPC

@@ -7,7 +7,12 @@ import torch
 from tensordict import TensorDict
 
 from worlddp.envs import keys
-from worlddp.eval.diagnostics import episode_diagnostics, failure_level, scored_names, summarise_diagnostics
+from worlddp.eval.diagnostics import (
+    episode_diagnostics,
+    failure_level,
+    scored_names,
+    summarise_diagnostics,
+)
 from worlddp.policy.hierarchical import PLAN_RATIO, TRACKING
 
 

@@ -89,7 +89,7 @@ def test_padded_action_chunk_gives_the_same_latent():
 
 
 def test_auroc_matches_hand_counted_pairs():
-    from worlddp.train.world_model_stage import auroc
+    from worlddp.eval.world_model import auroc
 
     scores = torch.tensor([0.9, 0.1, 0.8, 0.3, 0.5])
     labels = torch.tensor([1, 0, 0, 1, 0])

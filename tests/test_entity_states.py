@@ -14,22 +14,34 @@ import torch
 from worlddp.data.collect import CollectionConfig, collect
 from worlddp.data.dataset import PlayData
 from worlddp.data.entity_states import (
-    EntityStateEncoder,
     encode_entity_states,
     normalisation,
     stored_features,
 )
 from worlddp.data.slots import SLOT_CARD, open_slots, run_slot_card
-from worlddp.data.storage import CARD, DatasetMismatch, load_card, read_json, update_counts, write_json_atomic
+from worlddp.data.storage import (
+    CARD,
+    DatasetMismatch,
+    load_card,
+    read_json,
+    update_counts,
+    write_json_atomic,
+)
 from worlddp.envs import TASKS, SimState, get_task, keys, make_env
-from worlddp.envs.entities import ENTITY_WIDTH, EntityLayout, entity_features, simulator_features
+from worlddp.envs.entities import (
+    ENTITY_WIDTH,
+    EntityLayout,
+    entity_features,
+    simulator_features,
+)
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 from worlddp.modules.dynamics import CDiT, CDiTConfig, ContactHead, ContactHeadConfig
 from worlddp.modules.oce import SLOTS
+from worlddp.modules.state_encoders import EntityStateEncoder
+from worlddp.modules.world_model import flatten_slots
 from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy import ChunkExecutor
-from worlddp.policy.encoder import load_state_encoder
 from worlddp.policy.hierarchical import (
     DEFAULT_STAGES,
     PLAN_SECONDS,
@@ -39,7 +51,7 @@ from worlddp.policy.hierarchical import (
     SubgoalScheduler,
     scored_objects,
 )
-from worlddp.train.world_model_stage import flatten_slots
+from worlddp.runs.loaders import load_state_encoder
 
 
 @pytest.mark.parametrize("task", list(TASKS))

@@ -13,9 +13,11 @@ from worlddp.modules.backbones import make_backbone
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 from worlddp.modules.dynamics import CDiT, CDiTConfig, ContactHead, ContactHeadConfig
 from worlddp.modules.oce import ObjectCentricEncoder, OCEConfig
+from worlddp.modules.state_encoders import SlotEncoder
+from worlddp.modules.world_model import flatten_slots
 from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
 from worlddp.planning.latent_env import LatentEnv
-from worlddp.policy import ChunkExecutor, SlotEncoder
+from worlddp.policy import ChunkExecutor
 from worlddp.policy.hierarchical import (
     CHOSEN,
     INDEX,
@@ -30,7 +32,6 @@ from worlddp.policy.hierarchical import (
     SubgoalScheduler,
     scored_objects,
 )
-from worlddp.train.world_model_stage import flatten_slots
 
 SIZE, DIM = 32, 8
 

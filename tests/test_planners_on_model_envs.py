@@ -11,7 +11,15 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.modules import CEMPlanner as TorchRLCEM
 from torchrl.testing.mocking_classes import DummyModelBasedEnvBase
 
-from worlddp.planning import PLAN, PLAN_COST, SUBGOALS, CEMPlanner, MPPIPlanner, ParticleFilterPlanner, PlannerConfig
+from worlddp.planning import (
+    PLAN,
+    PLAN_COST,
+    SUBGOALS,
+    CEMPlanner,
+    MPPIPlanner,
+    ParticleFilterPlanner,
+    PlannerConfig,
+)
 from worlddp.planning.toy import QuadraticModelEnv
 
 BUDGET = dict(planning_horizon=4, optim_steps=5, num_candidates=100, top_k=10)

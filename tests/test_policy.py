@@ -90,8 +90,9 @@ def test_executor_plays_chunks_under_rollout_and_a_collector(tiny_runs):
     from torchrl.collectors import Collector
 
     from worlddp.envs import make_env
-    from worlddp.policy import ChunkExecutor, load_trained_policy
+    from worlddp.policy import ChunkExecutor
     from worlddp.policy.executor import STEP
+    from worlddp.runs.loaders import load_trained_policy
 
     trained = load_trained_policy(tiny_runs.policy)
     assert (trained.image_size, trained.look, trained.policy.cfg.horizon) == (32, "fast", 8)
@@ -132,12 +133,11 @@ def test_policy_training_reports_chunk_errors_and_the_dp_recipe_evaluates(tiny_r
 def test_imagined_goals_are_the_world_models_predictions_from_the_real_chunk(tiny_runs, tmp_path):
     from worlddp.data import keys as dk
     from worlddp.data.dataset import PlayData
-    from worlddp.data.slots import open_slots
+    from worlddp.data.slots import open_slots, run_slot_card
     from worlddp.modules.oce import SLOTS
+    from worlddp.runs.builders import build_world_model
+    from worlddp.runs.reading import load_run, run_config
     from worlddp.train.policy_stage import ImaginedGoals
-    from worlddp.train.trainer import load_run, run_config
-    from worlddp.train.world_model_stage import build_world_model
-    from worlddp.data.slots import run_slot_card
 
     card = run_slot_card(run_config(tiny_runs.dynamics))
     _, model = load_run(tiny_runs.dynamics, lambda c: build_world_model(c, card), "dynamics")

@@ -27,7 +27,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
-from worlddp.train.trainer import CHECKPOINT
+from worlddp.runs.reading import CHECKPOINT
 
 REPO = Path(__file__).resolve().parents[1]
 STAGE_CARD = "stage.json"

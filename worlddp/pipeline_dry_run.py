@@ -7,14 +7,17 @@ from __future__ import annotations
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.envs import get_task
-from worlddp.modules.backbones import DinoV2, PixelPatches
 from worlddp.envs.entities import ENTITY_WIDTH
+from worlddp.modules.backbones import DinoV2, PixelPatches
 from worlddp.pipeline import REPO, _value, rendition_of, states_of
 from worlddp.planning import PlannerConfig
 from worlddp.planning.config import check_time_scale
-from worlddp.train.oce_stage import build_oce
-from worlddp.train.policy_stage import build_policy
-from worlddp.train.world_model_stage import build_contact_head, build_world_model
+from worlddp.runs.builders import (
+    build_contact_head,
+    build_oce,
+    build_policy,
+    build_world_model,
+)
 
 
 def composed(config_name: str, overrides: list[str], resolve: bool = True) -> DictConfig:

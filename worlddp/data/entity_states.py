@@ -16,7 +16,6 @@ import json
 from pathlib import Path
 
 import torch
-import torch.nn as nn
 from tensordict import TensorDict
 from tqdm import tqdm
 
@@ -26,6 +25,7 @@ from worlddp.data.storage import DerivedColumns, dataset_identity
 from worlddp.envs import get_task, keys
 from worlddp.envs.entities import ENTITY_WIDTH, EntityLayout, entity_features
 from worlddp.modules.oce import SLOTS
+from worlddp.modules.state_encoders import EntityStateEncoder
 
 ENTITIES = "entities"  # the ``kind`` of an entity-state cache's source
 COLUMN_GROUPS = {  # columns of each entity kind that share one scale
@@ -61,24 +61,6 @@ def normalisation(features: torch.Tensor, entities: tuple[str, ...]) -> tuple[to
             scale[e, columns] = var[e, columns].mean().sqrt()
     return mean, torch.where(scale < MIN_SCALE, torch.ones_like(scale), scale)
 
-
-class EntityStateEncoder(nn.Module):
-    """(..., E, 9) raw entity features (an env's ``entity_state``) -> (..., E, 9) normalised tokens."""
-
-    in_key, goal_key = keys.ENTITY_STATE, keys.GOAL_ENTITY_STATE
-
-    def __init__(self, mean: torch.Tensor, scale: torch.Tensor):
-        super().__init__()
-        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
-        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
-
-    @torch.no_grad()
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
-        return (features.float() - self.mean) / self.scale
-
-    @property
-    def slot_shape(self) -> tuple[int, int]:
-        return tuple(self.mean.shape)
 
 
 def _layout(task: str) -> EntityLayout:
@@ -123,6 +105,3 @@ def is_entity_cache(slot_card: dict) -> bool:
     return slot_card["source"].get("kind") == ENTITIES
 
 
-def load_entity_encoder(source: dict) -> EntityStateEncoder:
-    """The normalisation an entity-state cache was made with."""
-    return EntityStateEncoder(torch.tensor(source["mean"]), torch.tensor(source["scale"])).eval()

@@ -12,9 +12,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
-import torch.nn as nn
-import torch.nn.functional as F
 from tensordict import TensorDict
 from tqdm import tqdm
 
@@ -22,43 +19,12 @@ from worlddp.data.dataset import PlayData
 from worlddp.data.features import cache_identity, cache_name, open_features
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
 from worlddp.data.storage import DerivedColumns
-from worlddp.envs import keys
-from worlddp.modules.backbones import FEATURES, make_backbone
+from worlddp.modules.backbones import FEATURES
 from worlddp.modules.oce import SLOTS
+from worlddp.modules.state_encoders import pool_patches
 
 PATCHES = "patches"  # the ``kind`` of a patch-state cache's source
 
-
-def pool_patches(features: torch.Tensor, pool: int) -> torch.Tensor:
-    """(..., g*g, D) patch features -> (..., (g/pool)^2, D) averages over pool x pool blocks of the grid."""
-    *lead, p, d = features.shape
-    grid = int(round(p**0.5))
-    if grid * grid != p or grid % pool:
-        raise ValueError(f"cannot pool a {p}-patch grid by {pool}: the grid side must be a multiple of the pool")
-    x = features.reshape(-1, grid, grid, d).permute(0, 3, 1, 2)  # (B, D, g, g)
-    x = F.avg_pool2d(x, pool)  # (B, D, g/pool, g/pool)
-    return x.flatten(2).transpose(1, 2).reshape(*lead, -1, d)
-
-
-class PatchEncoder(nn.Module):
-    """(..., 3, H, W) uint8 images -> (..., P', D) pooled patch features, as the cache holds them (the
-    features go through float16, as the feature cache stores them)."""
-
-    in_key, goal_key = keys.PIXELS, keys.GOAL_PIXELS
-
-    def __init__(self, backbone: nn.Module, pool: int, num_tokens: int):
-        super().__init__()
-        self.backbone, self.pool, self.num_tokens = backbone.requires_grad_(False), pool, num_tokens
-
-    @torch.no_grad()
-    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        lead = pixels.shape[:-3]
-        features = self.backbone(pixels.reshape(-1, *pixels.shape[-3:])).half().float()  # (B, P, D)
-        return pool_patches(features, self.pool).reshape(*lead, *self.slot_shape)
-
-    @property
-    def slot_shape(self) -> tuple[int, int]:
-        return self.num_tokens, self.backbone.feature_dim
 
 
 def encode_patch_states(root: str | Path, rendition: str, backbone, pool: int, weights: str | None = None, progress: bool = True) -> Path:
@@ -84,9 +50,6 @@ def encode_patch_states(root: str | Path, rendition: str, backbone, pool: int, w
     return directory
 
 
-def load_patch_encoder(source: dict, num_tokens: int) -> PatchEncoder:
-    """The backbone and pooling a patch-state cache was made with (its weights checked by checksum)."""
-    backbone = make_backbone(source["backbone"], source["patch_size"], source["weights"])
-    if backbone.checksum != source["checksum"]:
-        raise ValueError(f"the backbone weights {source['weights']} (checksum {backbone.checksum}) are not the ones the patch states were made with ({source['checksum']})")
-    return PatchEncoder(backbone.module, source["pool"], num_tokens).eval()
+def is_patch_cache(slot_card: dict) -> bool:
+    """Whether a state cache holds pooled patch features (no object tokens) rather than OCE slots."""
+    return slot_card["source"].get("kind") == PATCHES

@@ -7,7 +7,6 @@ rendition and the feature cache it read.
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import torch
@@ -16,37 +15,25 @@ from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.features import cache_identity, cache_name, open_features
-from worlddp.data.storage import DatasetMismatch, DerivedColumns, dataset_identity, load_card, read_json
-from worlddp.envs import get_task
-from worlddp.modules.backbones import FEATURES, make_backbone
+from worlddp.data.storage import (
+    DatasetMismatch,
+    DerivedColumns,
+    dataset_identity,
+    load_card,
+    read_json,
+)
+from worlddp.modules.backbones import FEATURES
 from worlddp.modules.oce import SLOTS
-from worlddp.train.oce_stage import build_oce
-from worlddp.train.trainer import CHECKPOINT, load_run
 
 SLOT_DIR = "slots"
 SLOT_CARD = "slots.json"
 
 
-def load_oce_run(run: str | Path):
-    """(config, OCE with the run's last checkpoint, backbone, checkpoint checksum) of a ``stage=oce`` run."""
-    built = {}
-
-    def build(cfg):
-        data = PlayData(cfg.data, rendition=cfg.rendition)
-        built["backbone"] = backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
-        grid = data.rendition["pixels"].shape[-1] // backbone.patch_size
-        return build_oce(cfg, get_task(data.task).entities, backbone.feature_dim, grid * grid)
-
-    cfg, model = load_run(run, build, "oce")
-    checksum = hashlib.sha256((Path(run) / CHECKPOINT).read_bytes()).hexdigest()[:16]
-    return cfg, model, built["backbone"], checksum
-
-
-def encode_slots(root: str | Path, run: str | Path, batch_size: int = 256, progress: bool = True, device: str = "cpu") -> Path:
-    """Write the slots of every stored frame of ``root`` with the OCE of ``run`` (on ``device``); returns
-    the cache dir."""
+def encode_slots(root: str | Path, run: str | Path, trained: tuple, batch_size: int = 256, progress: bool = True, device: str = "cpu") -> Path:
+    """Write the slots of every stored frame of ``root`` with the OCE of ``run`` (on ``device``), ``trained``
+    = ``worlddp.runs.loaders.load_oce_run(run)``; returns the cache dir."""
     root, run = Path(root), Path(run)
-    cfg, model, backbone, checksum = load_oce_run(run)
+    cfg, model, backbone, checksum = trained
     model.to(device)
     data = PlayData(root, rendition=cfg.rendition)
     features = open_features(root, data.rendition_name, backbone)

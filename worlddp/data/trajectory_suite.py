@@ -18,7 +18,6 @@ scene-composite); an episode's budget is twice its suite's offset (``worlddp.eva
 
 from __future__ import annotations
 
-import numpy as np
 from tensordict import TensorDictBase
 from torchrl.envs.utils import step_mdp
 

@@ -26,7 +26,11 @@ from tqdm import tqdm
 from worlddp.collectors import make_collector
 from worlddp.envs import get_task, keys, make_env
 from worlddp.envs.suites import EpisodeSuite
-from worlddp.eval.diagnostics import episode_diagnostics, failure_level, summarise_diagnostics
+from worlddp.eval.diagnostics import (
+    episode_diagnostics,
+    failure_level,
+    summarise_diagnostics,
+)
 from worlddp.eval.figures import line_chart, save_episode_video
 from worlddp.policy.executor import IS_INIT
 from worlddp.policy.hierarchical import PLAN_SECONDS, SUBGOAL

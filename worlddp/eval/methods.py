@@ -26,8 +26,8 @@ from worlddp.envs.suites import (
 )
 from worlddp.eval.harness import Method
 from worlddp.planning import PlannerConfig, make_planner
-from worlddp.planning.models import TrainedWorldModel, load_world_model
-from worlddp.policy import ChunkExecutor, TrainedPolicy, load_trained_policy
+from worlddp.planning.models import TrainedWorldModel
+from worlddp.policy import ChunkExecutor, TrainedPolicy
 from worlddp.policy.hierarchical import (
     DEFAULT_STAGES,
     SUBGOAL,
@@ -38,8 +38,9 @@ from worlddp.policy.hierarchical import (
     scored_objects,
 )
 from worlddp.policy.mpc import RecedingChunkMPC
-from worlddp.train.baseline_stages import build_subgoal_model
-from worlddp.train.trainer import load_run, run_config
+from worlddp.runs.builders import build_subgoal_model
+from worlddp.runs.loaders import load_trained_policy, load_world_model
+from worlddp.runs.reading import load_run, run_config
 
 
 def _check_task(task: str, trained_on: str, what: str) -> None:

@@ -10,7 +10,7 @@ import torch
 from omegaconf import DictConfig
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.slots import load_oce_run, open_slots
+from worlddp.data.slots import open_slots
 from worlddp.envs import get_task, keys
 from worlddp.eval.figures import plan_sheet
 from worlddp.modules.oce import SLOTS
@@ -24,8 +24,8 @@ from worlddp.planning import (
 )
 from worlddp.planning.cost import object_slot_cost, select_targets
 from worlddp.planning.latent_env import planning_start
-from worlddp.planning.models import load_world_model
 from worlddp.planning.prior import LatentPrior
+from worlddp.runs.loaders import load_oce_run, load_world_model
 
 
 def plan_latent_distance(plan: torch.Tensor, prior: LatentPrior) -> dict:

@@ -8,24 +8,20 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
+import torch.nn as nn
+import torch.nn.functional as F
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.entity_states import is_entity_cache
-from worlddp.data.slots import load_oce_run, open_slots, run_slot_card
+from worlddp.data.slots import open_slots, run_slot_card
+from worlddp.data.windows import fixed_batches, window_moves
 from worlddp.envs import get_task, keys
 from worlddp.eval.figures import line_chart, rollout_sheet
 from worlddp.modules.oce import SLOTS
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
-from worlddp.train.trainer import load_run, run_config
-from worlddp.train.world_model_stage import (
-    build_contact_head,
-    build_world_model,
-    contact_aurocs,
-    contact_inputs,
-    fixed_batches,
-    open_loop_errors,
-    window_moves,
-)
+from worlddp.runs.builders import build_contact_head, build_world_model
+from worlddp.runs.loaders import contact_inputs, load_oce_run
+from worlddp.runs.reading import load_run, run_config
 
 ROLLOUT_STEPS = 4
 PLANNER_HISTORY = 1  # frames the hierarchical policy's latent env keeps (worlddp.policy.hierarchical)
@@ -94,3 +90,40 @@ def object_track_chart(shown, predicted: torch.Tensor, gaps: torch.Tensor):
         series[f"window {w} truth"] = (xs, shown[SLOTS][w, :, FIRST_OBJECT_SLOT, 0].tolist())
         series[f"window {w} predicted"] = (xs, [float(shown[SLOTS][w, 0, FIRST_OBJECT_SLOT, 0]), *predicted[w, :, FIRST_OBJECT_SLOT, 0].tolist()])
     return line_chart("world model rollout: first object token, column 0 (normalised x), truth vs open loop", series)
+
+
+def open_loop_errors(model: nn.Module, windows: list, horizons: tuple[int, ...] = (1, 3), slots: slice = slice(None),
+                     context: int | None = None) -> dict:
+    """Open-loop MSE of slots rolled out from each window's first frame, and its ratio to the error of
+    copying that frame (``error_ratio_h`` < 1: better than standing still), summed over ``windows``;
+    ``slots`` selects the slots scored (default: all), ``context`` the frames each prediction sees."""
+    model_err, copy_err = dict.fromkeys(horizons, 0.0), dict.fromkeys(horizons, 0.0)
+    for window in windows:
+        window = window.to(next(model.parameters()).device)
+        frames = window[SLOTS]
+        latents, gaps = window_moves(model, window)
+        rolled = model.dynamics.rollout(frames[:, :1], latents[:, : max(horizons)], gaps[:, : max(horizons)], context)[:, :, slots]
+        truth = frames[:, :, slots]
+        for h in horizons:
+            model_err[h] += F.mse_loss(rolled[:, h - 1], truth[:, h]).item()
+            copy_err[h] += F.mse_loss(truth[:, 0], truth[:, h]).item()
+    return {f"error_ratio_{h}": model_err[h] / copy_err[h] for h in horizons} | {
+        f"mse_{h}": model_err[h] / len(windows) for h in horizons
+    }
+
+
+def auroc(scores: torch.Tensor, labels: torch.Tensor) -> float:
+    """Area under the ROC curve (probability that a positive outranks a negative); nan without both."""
+    labels = labels.bool()
+    pos, neg = scores[labels], scores[~labels]
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    ranks = torch.cat([pos, neg]).argsort().argsort().float() + 1  # ties are rare for float logits
+    return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
+
+
+def contact_aurocs(head: nn.Module, inputs, frames: list, objects: tuple[str, ...]) -> dict:
+    device = next(head.parameters()).device
+    logits = torch.cat([head(inputs(f[SLOTS].to(device))).cpu() for f in frames])
+    labels = torch.cat([f[keys.CONTACT] for f in frames])
+    return {f"auroc_{name}": auroc(logits[:, i], labels[:, i]) for i, name in enumerate(objects)}

@@ -95,18 +95,4 @@ class LeWorldModel(nn.Module):
         return {"loss": prediction + self.cfg.sigreg_weight * regulariser, "prediction": prediction, "sigreg": regulariser}
 
 
-class LeWMEncoder(nn.Module):
-    """(..., 3, H, W) uint8 images -> (..., 1, D): a trained LeWM's state (frozen, eval mode)."""
-
-    def __init__(self, model: LeWorldModel):
-        super().__init__()
-        self.model = model.eval().requires_grad_(False)
-
-    @torch.no_grad()
-    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        return self.model.embed(pixels)
-
-    @property
-    def slot_shape(self) -> tuple[int, int]:
-        return 1, self.model.cfg.embed_dim
 

@@ -1,5 +1,6 @@
-"""Loading a trained world model (action encoder + CDiT), its state encoder and, optionally, a contact
-head: WorldDP's slot model, a patch-state model (DINO-WM, w/o OCE) or a LeWM run."""
+"""``TrainedWorldModel``: a trained world model (action encoder + CDiT), its state encoder and, optionally,
+a contact head, with what the planners need of it (``worlddp.runs.loaders.load_world_model`` makes one):
+WorldDP's slot model, a patch-state model (DINO-WM, w/o OCE) or a LeWM run."""
 
 from __future__ import annotations
 
@@ -11,24 +12,18 @@ import torch
 import torch.nn as nn
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.slots import run_slot_card
-from worlddp.data.storage import RENDITION_CARD, RENDITIONS, load_card, read_json
 from worlddp.envs import get_task
 from worlddp.modules.dynamics import ContactHead
-from worlddp.modules.lewm import LeWMEncoder
-from worlddp.planning.config import PlannerConfig, check_time_scale, make_latent_env, make_seeds
+from worlddp.modules.world_model import WorldModel
+from worlddp.planning.config import (
+    PlannerConfig,
+    check_time_scale,
+    make_latent_env,
+    make_seeds,
+)
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.planning.prior import PRIOR_CHUNKS, LatentPrior
 from worlddp.planning.seeds import KeypointSeeds, PlaySeeds
-from worlddp.policy.encoder import is_patch_cache, load_state_encoder
-from worlddp.train.baseline_stages import build_lewm
-from worlddp.train.trainer import load_run, run_config, same_path
-from worlddp.train.world_model_stage import (
-    WorldModel,
-    build_contact_head,
-    build_world_model,
-    contact_inputs,
-)
 
 
 @dataclass
@@ -84,42 +79,4 @@ class TrainedWorldModel:
 PRIOR_SEED = 0  # the play chunks a prior is made from
 
 
-def _load_lewm(run: str | Path, cfg) -> TrainedWorldModel:
-    _, model = load_run(run, build_lewm, "lewm")
-    model.requires_grad_(False)
-    source = read_json(Path(cfg.data) / RENDITIONS / cfg.rendition / RENDITION_CARD)["source"]
-    card = {"num_slots": 1, "slot_dim": model.cfg.embed_dim}
-    task = load_card(cfg.data)["task"]
-    return TrainedWorldModel(task, Path(cfg.data), None, card, model, LeWMEncoder(model), source["image_size"], source["look"], False)
 
-
-def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = None) -> TrainedWorldModel:
-    """A ``stage=dynamics`` run (on a slot or patch cache) or a ``stage=lewm`` run and, optionally, a
-    ``stage=contact`` run on the same state cache."""
-    dyn_cfg = run_config(dynamics_run, ("dynamics", "lewm"))
-    if dyn_cfg.get("stage") == "lewm":
-        if contact_run is not None:
-            raise ValueError("a LeWM world model has no contact head: pass contact_run=null")
-        return _load_lewm(dynamics_run, dyn_cfg)
-    slot_card = run_slot_card(dyn_cfg)
-    _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
-    task = load_card(dyn_cfg.data)["task"]
-    encoder, image_size, look = load_state_encoder(dyn_cfg.data, slot_card)
-    episode_len = load_card(dyn_cfg.data)["collection"]["episode_len"]
-    moves = {"window": min(dyn_cfg.dynamics.window, episode_len), "n_frames": dyn_cfg.dynamics.n_frames, "stride": dyn_cfg.dynamics.get("stride")}
-    out = TrainedWorldModel(
-        task, Path(dyn_cfg.data), dyn_cfg.slots, slot_card, model.requires_grad_(False), encoder, image_size, look, not is_patch_cache(slot_card),
-        moves=moves,
-    )
-    if contact_run is not None:
-        contact_cfg = run_config(contact_run, "contact")
-        if (same_path(contact_cfg.data, dyn_cfg.data), contact_cfg.slots) != (True, dyn_cfg.slots):
-            raise ValueError(
-                f"contact run {contact_run} was trained on {contact_cfg.data} slots {contact_cfg.slots}, the dynamics run on "
-                f"{dyn_cfg.data} slots {dyn_cfg.slots}: train both on the same slot cache"
-            )
-        out.contact_input, in_dim = contact_inputs(contact_cfg, slot_card)
-        num_objects = len(get_task(task).objects)
-        _, head = load_run(contact_run, lambda c: build_contact_head(c, in_dim, num_objects), "contact")
-        out.contact_head = head.requires_grad_(False)
-    return out

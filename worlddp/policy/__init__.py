@@ -1,8 +1,7 @@
-"""Policies that act in the task envs: the diffusion-policy chunk executor (and, with its issue, the
-hierarchical WorldDP policy)."""
+"""Policies that act in the task envs: the diffusion-policy chunk executor, the hierarchical WorldDP policy
+and the chunk MPC (trained ones come from ``worlddp.runs.loaders``)."""
 
-from worlddp.policy.encoder import SlotEncoder, load_slot_encoder
 from worlddp.policy.executor import ChunkExecutor
-from worlddp.policy.loading import TrainedPolicy, load_trained_policy
+from worlddp.policy.trained import TrainedPolicy
 
-__all__ = ["SlotEncoder", "load_slot_encoder", "ChunkExecutor", "TrainedPolicy", "load_trained_policy"]
+__all__ = ["ChunkExecutor", "TrainedPolicy"]

@@ -19,7 +19,7 @@ from torchrl.envs import TensorDictPrimer
 
 from worlddp.envs import keys
 from worlddp.modules.diffusion import DiffusionPolicy, policy_context
-from worlddp.policy.encoder import SlotEncoder, encoder_keys
+from worlddp.modules.state_encoders import SlotEncoder, encoder_keys
 
 
 def synced_clock(device: torch.device) -> float:

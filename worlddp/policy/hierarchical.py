@@ -21,6 +21,7 @@ from torchrl.envs import TensorDictPrimer
 
 from worlddp.envs import get_task, keys
 from worlddp.modules.diffusion import DiffusionPolicy, policy_context
+from worlddp.modules.state_encoders import encoder_keys
 from worlddp.planning import (
     INIT_MEANS,
     SUBGOALS,
@@ -28,9 +29,12 @@ from worlddp.planning import (
     planning_start,
     select_targets,
 )
-from worlddp.planning.cost import FIRST_OBJECT_SLOT, most_changed_object, object_slot_cost
+from worlddp.planning.cost import (
+    FIRST_OBJECT_SLOT,
+    most_changed_object,
+    object_slot_cost,
+)
 from worlddp.planning.seeds import KeypointSeeds
-from worlddp.policy.encoder import encoder_keys
 from worlddp.policy.executor import (
     IS_INIT,
     STEP,

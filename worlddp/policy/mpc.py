@@ -20,6 +20,7 @@ from torchrl.envs import TensorDictPrimer
 
 from worlddp.envs import keys
 from worlddp.modules.dynamics import ACTION_DIM
+from worlddp.modules.state_encoders import encoder_keys
 from worlddp.planning import (
     INIT_MEANS,
     PLAN,
@@ -28,7 +29,6 @@ from worlddp.planning import (
     select_targets,
 )
 from worlddp.planning.seeds import KeypointSeeds
-from worlddp.policy.encoder import encoder_keys
 from worlddp.policy.executor import IS_INIT, flat_reader, synced_clock, write_flat
 from worlddp.policy.hierarchical import PLAN_SECONDS
 

@@ -20,27 +20,19 @@ from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data import keys as dk
 from worlddp.data.dataset import PlayData
+from worlddp.data.windows import VAL_BATCHES, fixed_batches, window_moves
 from worlddp.envs import keys
-from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
-from worlddp.modules.dynamics import ActionEncoder, ActionEncoderConfig
-from worlddp.modules.lewm import LeWMConfig, LeWorldModel, sigreg
+from worlddp.eval.world_model import open_loop_errors
+from worlddp.modules.diffusion import DiffusionPolicy
+from worlddp.modules.lewm import LeWorldModel, sigreg
 from worlddp.modules.oce import SLOTS
+from worlddp.runs.builders import build_lewm, build_subgoal_model
 from worlddp.train.policy_stage import NORMALIZER_BATCHES, pair_context
 from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_device
-from worlddp.train.world_model_stage import (
-    VAL_BATCHES,
-    finish_run,
-    fixed_batches,
-    open_loop_errors,
-    open_slot_data,
-    window_moves,
-)
+from worlddp.train.world_model_stage import finish_run, open_slot_data
 
 SUBGOAL = "subgoal"  # the sampled pair's subgoal slots (N, d)
 
-
-def build_lewm(cfg: DictConfig) -> LeWorldModel:
-    return LeWorldModel(LeWMConfig(**OmegaConf.to_container(cfg.lewm)), ActionEncoder(ActionEncoderConfig(**OmegaConf.to_container(cfg.action_encoder))))
 
 
 def _with_embeddings(model: LeWorldModel, window):
@@ -81,17 +73,6 @@ def train_lewm(cfg: DictConfig, out_dir: Path) -> dict:
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
     return finish_run(trainer, cfg, out_dir, "lewm", {"task": data.task, "rendition": cfg.rendition, "val_windows": VAL_BATCHES * cfg.batch_size})
 
-
-def build_subgoal_model(cfg: DictConfig, slot_card: dict) -> DiffusionPolicy:
-    """The subgoal generator: the DP's denoiser over the N slot tokens (d each), not causal."""
-    s, n, d = cfg.subgoals, slot_card["num_slots"], slot_card["slot_dim"]
-    return DiffusionPolicy(
-        DiffusionPolicyConfig(
-            num_slots=n, slot_dim=d, horizon=n, hidden=s.hidden, depth=s.depth, heads=s.heads, dropout=s.dropout,
-            train_steps=s.train_steps, inference_steps=s.inference_steps, sample_dim=d, causal=False,
-        ),
-        ema_decay=s.ema_decay,
-    )
 
 
 class SubgoalTriples:

@@ -15,26 +15,16 @@ from worlddp.envs import get_task, keys
 from worlddp.eval.figures import mask_comparison
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import (
-    ObjectCentricEncoder,
-    OCEConfig,
     OCELossConfig,
     mask_iou,
     oce_loss,
     patch_targets,
 )
+from worlddp.runs.builders import build_oce
 from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_device
 
 VAL_FRAMES = 512  # fixed validation frames: evenly spaced over the validation episodes
 
-
-def build_oce(cfg: DictConfig, entities: tuple[str, ...], feature_dim: int, num_patches: int) -> ObjectCentricEncoder:
-    """The OCE of ``cfg.oce``, checked against the task and the backbone."""
-    if cfg.oce.num_slots != len(entities):
-        raise ValueError(
-            f"oce.num_slots={cfg.oce.num_slots} but the task has {len(entities)} entities {entities}: "
-            "one slot per entity (choose the oce config of the task)"
-        )
-    return ObjectCentricEncoder(OCEConfig(**OmegaConf.to_container(cfg.oce), feature_dim=feature_dim, num_patches=num_patches))
 
 
 def train_oce(cfg: DictConfig, out_dir: Path) -> dict:

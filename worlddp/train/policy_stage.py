@@ -21,36 +21,21 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data import keys as dk
+from worlddp.data.windows import VAL_BATCHES, fixed_batches
 from worlddp.envs import keys
 from worlddp.modules.diffusion import (
     DiffusionPolicy,
-    DiffusionPolicyConfig,
     policy_context,
 )
 from worlddp.modules.oce import SLOTS
-from worlddp.train.trainer import TrainConfig, Trainer, load_run, make_logger, model_device, run_config, same_path
-from worlddp.train.world_model_stage import (
-    VAL_BATCHES,
-    WorldModel,
-    build_world_model,
-    finish_run,
-    fixed_batches,
-    open_slot_data,
-)
+from worlddp.modules.world_model import WorldModel
+from worlddp.runs.builders import build_policy, build_world_model
+from worlddp.runs.reading import load_run, run_config, same_path
+from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_device
+from worlddp.train.world_model_stage import finish_run, open_slot_data
 
 NORMALIZER_BATCHES = 32  # training batches the normaliser statistics come from
 
-
-def build_policy(cfg: DictConfig, slot_card: dict) -> DiffusionPolicy:
-    """The diffusion policy of ``cfg.policy``, sized by the slot cache it trains on."""
-    p = cfg.policy
-    return DiffusionPolicy(
-        DiffusionPolicyConfig(
-            num_slots=slot_card["num_slots"], slot_dim=slot_card["slot_dim"], horizon=p.horizon, hidden=p.hidden, depth=p.depth,
-            heads=p.heads, dropout=p.dropout, train_steps=p.train_steps, inference_steps=p.inference_steps,
-        ),
-        ema_decay=p.ema_decay,
-    )
 
 
 def pair_context(pairs) -> torch.Tensor:

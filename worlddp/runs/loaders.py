@@ -1,0 +1,150 @@
+"""Loading trained models back: each loader reads a run (``worlddp.runs.reading``), rebuilds its model with
+the builder training used (``worlddp.runs.builders``) and returns it frozen, in eval mode, with what it
+needs at run time: the state encoder of its state cache and the rendition the envs must render."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import torch
+import torch.nn as nn
+from omegaconf import DictConfig
+
+from worlddp.data.dataset import PlayData
+from worlddp.data.entity_states import is_entity_cache
+from worlddp.data.patch_states import is_patch_cache
+from worlddp.data.slots import run_slot_card
+from worlddp.data.storage import RENDITION_CARD, RENDITIONS, load_card, read_json
+from worlddp.envs import get_task
+from worlddp.modules.backbones import make_backbone
+from worlddp.modules.state_encoders import (
+    EntityStateEncoder,
+    LeWMEncoder,
+    PatchEncoder,
+    SlotEncoder,
+)
+from worlddp.modules.world_model import ReconstructionMean, flatten_slots
+from worlddp.planning.models import TrainedWorldModel
+from worlddp.policy.trained import TrainedPolicy
+from worlddp.runs.builders import (
+    build_contact_head,
+    build_lewm,
+    build_oce,
+    build_policy,
+    build_world_model,
+)
+from worlddp.runs.reading import CHECKPOINT, load_run, run_config, same_path
+
+
+def load_oce_run(run: str | Path):
+    """(config, OCE with the run's last checkpoint, backbone, checkpoint checksum) of a ``stage=oce`` run."""
+    built = {}
+
+    def build(cfg):
+        data = PlayData(cfg.data, rendition=cfg.rendition)
+        built["backbone"] = backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
+        grid = data.rendition["pixels"].shape[-1] // backbone.patch_size
+        return build_oce(cfg, get_task(data.task).entities, backbone.feature_dim, grid * grid)
+
+    cfg, model = load_run(run, build, "oce")
+    checksum = hashlib.sha256((Path(run) / CHECKPOINT).read_bytes()).hexdigest()[:16]
+    return cfg, model, built["backbone"], checksum
+
+
+def load_slot_encoder(oce_run: str | Path) -> SlotEncoder:
+    """The backbone and OCE of a ``stage=oce`` run, frozen, in eval mode."""
+    _, oce, backbone, _ = load_oce_run(oce_run)
+    return SlotEncoder(backbone.module, oce).eval()
+
+
+def load_state_encoder(data: str | Path, slot_card: dict) -> tuple[nn.Module, int | None, str | None]:
+    """(observations -> the states of a cache, its rendition's image size, its look) for a slot, patch or
+    entity cache of the dataset ``data``: evaluation envs must render what the states were made from
+    (entity tokens: nothing, size and look None)."""
+    if is_entity_cache(slot_card):
+        return load_entity_encoder(slot_card["source"]), None, None
+    if is_patch_cache(slot_card):
+        encoder, rendition = load_patch_encoder(slot_card["source"], slot_card["num_slots"]), slot_card["source"]["rendition"]
+    else:
+        oce_run = slot_card["source"]["run"]
+        encoder, rendition, data = load_slot_encoder(oce_run), run_config(oce_run).rendition, run_config(oce_run).data
+    source = read_json(Path(data) / RENDITIONS / rendition / RENDITION_CARD)["source"]
+    return encoder, source["image_size"], source["look"]
+
+
+def load_patch_encoder(source: dict, num_tokens: int) -> PatchEncoder:
+    """The backbone and pooling a patch-state cache was made with (its weights checked by checksum)."""
+    backbone = make_backbone(source["backbone"], source["patch_size"], source["weights"])
+    if backbone.checksum != source["checksum"]:
+        raise ValueError(f"the backbone weights {source['weights']} (checksum {backbone.checksum}) are not the ones the patch states were made with ({source['checksum']})")
+    return PatchEncoder(backbone.module, source["pool"], num_tokens).eval()
+
+
+def load_entity_encoder(source: dict) -> EntityStateEncoder:
+    """The normalisation an entity-state cache was made with."""
+    return EntityStateEncoder(torch.tensor(source["mean"]), torch.tensor(source["scale"])).eval()
+
+
+def contact_inputs(cfg: DictConfig, slot_card: dict):
+    """(slots (B, N, d) -> contact-head input, its size) for ``contact.input``: flattened slots, or the
+    mean over patches of the frozen OCE decoder's reconstruction from the slots (the paper's "mean of
+    patch features", computable from predicted slots at planning time). Both are picklable, so policies
+    that hold them can go to collector workers."""
+    if cfg.contact.input == "slots":
+        return flatten_slots, slot_card["num_slots"] * slot_card["slot_dim"]
+    if cfg.contact.input != "reconstruction":
+        raise ValueError(f"contact.input={cfg.contact.input!r} is not one of slots, reconstruction")
+    _, oce, backbone, _ = load_oce_run(slot_card["source"]["run"])
+    return ReconstructionMean(oce.decoder), backbone.feature_dim
+
+
+def load_trained_policy(run: str | Path) -> TrainedPolicy:
+    """A ``stage=policy`` run, the encoder of its state cache (OCE slots or patches) and its rendition."""
+    cfg = run_config(run, "policy")
+    slot_card = run_slot_card(cfg)
+    _, policy = load_run(run, lambda c: build_policy(c, slot_card), "policy")
+    encoder, image_size, look = load_state_encoder(cfg.data, slot_card)
+    task = load_card(cfg.data)["task"]
+    return TrainedPolicy(task, policy.requires_grad_(False), encoder, image_size, look)
+
+
+def _load_lewm(run: str | Path, cfg) -> TrainedWorldModel:
+    _, model = load_run(run, build_lewm, "lewm")
+    model.requires_grad_(False)
+    source = read_json(Path(cfg.data) / RENDITIONS / cfg.rendition / RENDITION_CARD)["source"]
+    card = {"num_slots": 1, "slot_dim": model.cfg.embed_dim}
+    task = load_card(cfg.data)["task"]
+    return TrainedWorldModel(task, Path(cfg.data), None, card, model, LeWMEncoder(model), source["image_size"], source["look"], False)
+
+
+def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = None) -> TrainedWorldModel:
+    """A ``stage=dynamics`` run (on a slot or patch cache) or a ``stage=lewm`` run and, optionally, a
+    ``stage=contact`` run on the same state cache."""
+    dyn_cfg = run_config(dynamics_run, ("dynamics", "lewm"))
+    if dyn_cfg.get("stage") == "lewm":
+        if contact_run is not None:
+            raise ValueError("a LeWM world model has no contact head: pass contact_run=null")
+        return _load_lewm(dynamics_run, dyn_cfg)
+    slot_card = run_slot_card(dyn_cfg)
+    _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
+    task = load_card(dyn_cfg.data)["task"]
+    encoder, image_size, look = load_state_encoder(dyn_cfg.data, slot_card)
+    episode_len = load_card(dyn_cfg.data)["collection"]["episode_len"]
+    moves = {"window": min(dyn_cfg.dynamics.window, episode_len), "n_frames": dyn_cfg.dynamics.n_frames, "stride": dyn_cfg.dynamics.get("stride")}
+    out = TrainedWorldModel(
+        task, Path(dyn_cfg.data), dyn_cfg.slots, slot_card, model.requires_grad_(False), encoder, image_size, look, not is_patch_cache(slot_card),
+        moves=moves,
+    )
+    if contact_run is not None:
+        contact_cfg = run_config(contact_run, "contact")
+        if (same_path(contact_cfg.data, dyn_cfg.data), contact_cfg.slots) != (True, dyn_cfg.slots):
+            raise ValueError(
+                f"contact run {contact_run} was trained on {contact_cfg.data} slots {contact_cfg.slots}, the dynamics run on "
+                f"{dyn_cfg.data} slots {dyn_cfg.slots}: train both on the same slot cache"
+            )
+        out.contact_input, in_dim = contact_inputs(contact_cfg, slot_card)
+        num_objects = len(get_task(task).objects)
+        _, head = load_run(contact_run, lambda c: build_contact_head(c, in_dim, num_objects), "contact")
+        out.contact_head = head.requires_grad_(False)
+    return out
