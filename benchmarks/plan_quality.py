@@ -26,7 +26,7 @@ from worlddp.data.slots import open_slots
 from worlddp.envs import keys
 from worlddp.eval.planning import plan_latent_distance
 from worlddp.modules.oce import SLOTS
-from worlddp.pipeline_dry_run import composed
+from worlddp.pipeline.dry_run import composed
 from worlddp.planning import (
     INIT_MEANS,
     PLAN,

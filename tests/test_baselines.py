@@ -113,7 +113,7 @@ def test_every_row_builds_from_config_and_completes_one_episode(micro_table, row
     from worlddp.eval.harness import evaluate_method
     from worlddp.eval.methods import METHODS, episode_suite
     from worlddp.eval.report import method_label
-    from worlddp.pipeline_dry_run import composed
+    from worlddp.pipeline.dry_run import composed
 
     small = ["planner.num_candidates=8", "planner.top_k=2", "planner.optim_steps=1", "planner.gap=3", "steps_per_subgoal=4"]
     if row in ("dinowm", "lewm"):  # 4 chunks of 2 steps: inside the micro world models' 12-step windows

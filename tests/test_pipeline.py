@@ -48,7 +48,7 @@ def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(micr
 
 @pytest.mark.parametrize("experiment", ["paper-cube-single", "paper-cube-triple", "paper-scene"])
 def test_paper_experiments_pass_their_dry_run(experiment):
-    from worlddp.pipeline_dry_run import composed, dry_run
+    from worlddp.pipeline.dry_run import composed, dry_run
 
     rows = dry_run(composed("pipeline", [f"experiment={experiment}"], resolve=False).experiment, log=lambda line: None)
     by_stage = {r["stage"]: r for r in rows if r["steps"]}
@@ -56,7 +56,7 @@ def test_paper_experiments_pass_their_dry_run(experiment):
     assert any("Q=600" in r["model"] for r in rows)
 
 
-def test_an_inconsistent_override_fails_naming_both_values(tmp_path):
+def test_an_inconsistent_override_fails_naming_bothoverride_values(tmp_path):
     result = run_script(
         "recipes/pipeline.py", "experiment=paper-cube-single", "dry_run=true", 'experiment.oce=["oce=cube-single","oce.num_slots=4"]',
         f"hydra.run.dir={tmp_path}",
@@ -66,8 +66,8 @@ def test_an_inconsistent_override_fails_naming_both_values(tmp_path):
 
 
 def test_the_device_goes_to_the_model_stages_and_not_into_their_settings(tmp_path):
-    from worlddp.pipeline import run_pipeline
-    from worlddp.pipeline_dry_run import composed
+    from worlddp.pipeline.stages import run_pipeline
+    from worlddp.pipeline.dry_run import composed
 
     calls = tmp_path / "calls.txt"
     recorder = tmp_path / "python"  # stands in for the interpreter: records each stage's command, runs nothing
@@ -75,7 +75,8 @@ def test_the_device_goes_to_the_model_stages_and_not_into_their_settings(tmp_pat
     recorder.chmod(0o755)
     experiment = composed("pipeline", ["experiment=micro"]).experiment
     run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None, device="cuda")
-    commands = {line.split()[0].rsplit("/", 1)[-1] + " " + line.split()[1]: line for line in calls.read_text().splitlines()}
+    # each line: -m worlddp.recipes.<recipe> <first argument> ...
+    commands = {line.split()[1].rsplit(".", 1)[-1] + ".py " + line.split()[2]: line for line in calls.read_text().splitlines()}
     assert "train.device=cuda" in commands["train.py stage=oce"] and "train.device=cuda" in commands["train.py stage=policy"]
     assert "device=cuda" in commands["cache_features.py data=" + str(tmp_path / "run" / "data")]
     evaluations = [c for c in calls.read_text().splitlines() if "evaluate.py" in c]
@@ -101,12 +102,12 @@ def test_the_entity_state_pipeline_renders_nothing_and_reports_worlddp_and_dp(tm
 
 @pytest.mark.parametrize("experiment", ["state-cube-single", "state-cube-triple", "state-scene-direct", "state-scene-composite"])
 def test_the_state_experiments_pass_their_dry_run_with_ten_times_the_tiny_frames(experiment):
-    from worlddp.pipeline import _value
-    from worlddp.pipeline_dry_run import composed, dry_run
+    from worlddp.pipeline.stages import override_value
+    from worlddp.pipeline.dry_run import composed, dry_run
 
     exp = composed("pipeline", [f"experiment={experiment}"], resolve=False).experiment
     tiny = composed("pipeline", ["experiment=tiny"], resolve=False).experiment
-    frames = lambda e: int(_value(list(e.collect), "episodes", "0")) * int(_value(list(e.collect), "episode_len", "200"))  # noqa: E731
+    frames = lambda e: int(override_value(list(e.collect), "episodes", "0")) * int(override_value(list(e.collect), "episode_len", "200"))  # noqa: E731
     assert frames(exp) >= 10 * frames(tiny)
     rows = dry_run(exp, log=lambda line: None)
     assert not any(r["stage"] == "oce" for r in rows) and any(r["stage"] == "dynamics" for r in rows)

@@ -82,7 +82,7 @@ def test_a_planner_outside_the_world_models_training_windows_is_refused_naming_b
 
 
 def test_the_pipeline_dry_run_refuses_a_planner_the_world_model_cannot_imagine():
-    from worlddp.pipeline_dry_run import composed, dry_run
+    from worlddp.pipeline.dry_run import composed, dry_run
 
     exp = composed("pipeline", ["experiment=paper-cube-single", 'experiment.evaluate=["planner.gap=50"]'], resolve=False).experiment
     with pytest.raises(ValueError, match=r"3 x 50 = 150 env steps.*dynamics.window of at least 151"):

@@ -29,7 +29,6 @@ from omegaconf import DictConfig
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
 from worlddp.runs.reading import CHECKPOINT
 
-REPO = Path(__file__).resolve().parents[1]
 STAGE_CARD = "stage.json"
 SLOTS_PLACEHOLDER = "{slots}"  # the state cache the models train on (OCE slots or entity tokens), known once encode ran
 PATCHES_PLACEHOLDER = "{patches}"  # the patch-state cache, likewise
@@ -49,10 +48,11 @@ class Stage:
         args = list(self.overrides)
         for placeholder, name in caches.items():
             args = [o.replace(placeholder, name or placeholder) for o in args]
-        return [python, str(REPO / "recipes" / self.recipe), *args, f"hydra.run.dir={run_dir}"]
+        module = f"worlddp.recipes.{self.recipe.removesuffix('.py')}"  # the installed recipes (the checkout's recipes/)
+        return [python, "-m", module, *args, f"hydra.run.dir={run_dir}"]
 
 
-def _value(overrides: list[str], key: str, default: str) -> str:
+def override_value(overrides: list[str], key: str, default: str) -> str:
     for item in overrides:
         if item.startswith(f"{key}="):
             return item.split("=", 1)[1]
@@ -61,7 +61,7 @@ def _value(overrides: list[str], key: str, default: str) -> str:
 
 def rendition_of(exp: DictConfig) -> str:
     render = list(exp.render)
-    return f"{_value(render, 'image_size', '224')}px-{_value(render, 'look', 'faithful')}"
+    return f"{override_value(render, 'image_size', '224')}px-{override_value(render, 'look', 'faithful')}"
 
 
 def states_of(exp: DictConfig) -> str:
@@ -150,7 +150,7 @@ def _cache(root: Path, prefix: str) -> str | None:
 
 
 def _digest(previous: str, stage: Stage, command: list[str]) -> str:
-    text = json.dumps([previous, stage.recipe, command[2:-1]])
+    text = json.dumps([previous, stage.recipe, command[3:-1]])  # the stage's own arguments
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -183,7 +183,7 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
             command.insert(-1, f"{DEVICE_KEYS[stage.recipe]}={device}")
         log(f"[{k}/{len(stages)}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
         start = time.perf_counter()
-        result = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
+        result = subprocess.run(command, capture_output=True, text=True)
         seconds = time.perf_counter() - start
         if result.returncode != 0:
             raise RuntimeError(f"stage {stage.name} failed after {seconds:.0f} s: {' '.join(command)}\n{result.stderr[-3000:]}")

@@ -9,7 +9,7 @@ from omegaconf import DictConfig, OmegaConf
 from worlddp.envs import get_task
 from worlddp.envs.entities import ENTITY_WIDTH
 from worlddp.modules.backbones import DinoV2, PixelPatches
-from worlddp.pipeline import REPO, _value, rendition_of, states_of
+from worlddp.pipeline.stages import override_value, rendition_of, states_of
 from worlddp.planning import PlannerConfig
 from worlddp.planning.config import check_time_scale
 from worlddp.runs.builders import (
@@ -20,15 +20,18 @@ from worlddp.runs.builders import (
 )
 
 
+CONFIG_MODULE = "worlddp.conf"  # conf/ of the checkout, shipped in the package
+
+
 def composed(config_name: str, overrides: list[str], resolve: bool = True) -> DictConfig:
     """A recipe's config for these overrides, composed by Hydra (inside a Hydra app, or not)."""
-    from hydra import compose, initialize_config_dir
+    from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
 
     if GlobalHydra.instance().is_initialized():
         cfg = compose(config_name=config_name, overrides=overrides)
     else:
-        with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
             cfg = compose(config_name=config_name, overrides=overrides)
     if resolve:
         OmegaConf.resolve(cfg)
@@ -64,7 +67,7 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
     if OmegaConf.is_missing(exp, "weights"):
         exp.weights = "NOT-NEEDED-FOR-A-DRY-RUN"
     spec = get_task(exp.task)
-    episode_len = int(_value(list(exp.collect), "episode_len", "200"))
+    episode_len = int(override_value(list(exp.collect), "episode_len", "200"))
     train = lambda stage, extra: composed("train", [f"stage={stage}", "data=DRY", "slots=DRY", *extra])  # noqa: E731
     slot_card, rows, reconstruction_dim, states = _perception(exp, train, spec)
     dyn_cfg = train("dynamics", list(exp.dynamics))
