@@ -28,7 +28,7 @@ from worlddp.data.play_suite import play_suite
 from worlddp.data.storage import STATES
 from worlddp.envs import keys, make_env
 from worlddp.policy import ChunkExecutor
-from worlddp.policy.hierarchical import SUBGOAL
+from worlddp.policy.keys import SUBGOAL
 from worlddp.runs.loaders import load_trained_policy, load_world_model
 
 

@@ -15,9 +15,9 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from worlddp.pipeline.stages import run_pipeline
 from worlddp.pipeline.dry_run import dry_run
 from worlddp.pipeline.report import write_pipeline_report
+from worlddp.pipeline.stages import run_pipeline
 
 
 @hydra.main(config_path="../conf", config_name="pipeline", version_base="1.3")

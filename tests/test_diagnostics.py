@@ -13,7 +13,7 @@ from worlddp.eval.diagnostics import (
     scored_names,
     summarise_diagnostics,
 )
-from worlddp.policy.hierarchical import PLAN_RATIO, TRACKING
+from worlddp.policy.keys import PLAN_RATIO, TRACKING
 
 
 def _cube_episode(distances: list[float]) -> TensorDict:

@@ -44,13 +44,12 @@ from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy import ChunkExecutor
 from worlddp.policy.hierarchical import (
     DEFAULT_STAGES,
-    PLAN_SECONDS,
-    SUBGOAL,
     HierarchicalPolicy,
     PlannedSubgoals,
     SubgoalScheduler,
     scored_objects,
 )
+from worlddp.policy.keys import PLAN_SECONDS, SUBGOAL
 from worlddp.runs.loaders import load_state_encoder
 
 

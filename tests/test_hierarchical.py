@@ -19,6 +19,12 @@ from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy import ChunkExecutor
 from worlddp.policy.hierarchical import (
+    HierarchicalPolicy,
+    PlannedSubgoals,
+    SubgoalScheduler,
+    scored_objects,
+)
+from worlddp.policy.keys import (
     CHOSEN,
     INDEX,
     PLAN_SECONDS,
@@ -27,10 +33,6 @@ from worlddp.policy.hierarchical import (
     SUBGOAL,
     TARGET,
     TRACKING,
-    HierarchicalPolicy,
-    PlannedSubgoals,
-    SubgoalScheduler,
-    scored_objects,
 )
 
 SIZE, DIM = 32, 8
@@ -166,3 +168,36 @@ def test_the_ray_backend_gives_the_numbers_of_one_worker():
     one, _ = run_episodes(method, suite, budget=7, workers=1, seed=3, progress=False)
     ray, _ = run_episodes(method, suite, budget=7, workers=2, seed=3, backend="ray", progress=False)
     assert _untimed(one) == _untimed(ray)
+
+
+def _count_calls(module: torch.nn.Module) -> list[int]:
+    """A counter of ``module``'s forward calls (a forward hook)."""
+    calls = [0]
+    module.register_forward_hook(lambda *_: calls.__setitem__(0, calls[0] + 1))
+    return calls
+
+
+@pytest.mark.parametrize("task", ["cube-single", "scene-composite"])
+def test_each_frame_goes_through_the_backbone_and_the_oce_at_most_once_per_env_step(task):
+    policy = tiny_worlddp(task, steps_per_subgoal=3, horizon=2)  # subgoal ends, replans and DP chunks all fall on steps
+    encoder = policy.scheduler.encoder
+    backbone_calls, oce_calls = _count_calls(encoder.backbone), _count_calls(encoder.oce)
+    env = tiny_env(task, policy, budget=20)
+    seen = []  # backbone calls after each env step
+    rollout = env.rollout(20, policy, callback=lambda *_: seen.append(backbone_calls[0]))  # not after the last step
+    seen.append(backbone_calls[0])
+    per_step = [b - a for a, b in zip([0, *seen], seen)]
+    assert (rollout[PLAN_SECONDS].squeeze(-1) > 0).sum() >= 3, "it planned (and so observed) several times"
+    assert max(per_step) == 1 and oce_calls[0] == backbone_calls[0], per_step
+    env.close()
+
+
+def test_the_diffusion_policy_alone_encodes_once_per_step_too():
+    policy = tiny_worlddp("cube-single")
+    executor = ChunkExecutor(policy.executor.policy, SlotEncoder(policy.scheduler.encoder.backbone, policy.scheduler.encoder.oce), replan_every=1)
+    calls, seen = _count_calls(executor.encoder.oce), []
+    env = make_env("cube-single", image_size=SIZE, look="fast", seed=0, budget=6, render_masks=False)
+    env.append_transform(executor.primer())
+    env.rollout(6, executor, callback=lambda *_: seen.append(calls[0]))  # not after the last step
+    assert [*seen, calls[0]] == [1, 2, 3, 4, 5, 6], "a chunk every step: one call each, the goal frame batched with the first"
+    env.close()

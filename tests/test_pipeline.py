@@ -66,8 +66,8 @@ def test_an_inconsistent_override_fails_naming_bothoverride_values(tmp_path):
 
 
 def test_the_device_goes_to_the_model_stages_and_not_into_their_settings(tmp_path):
-    from worlddp.pipeline.stages import run_pipeline
     from worlddp.pipeline.dry_run import composed
+    from worlddp.pipeline.stages import run_pipeline
 
     calls = tmp_path / "calls.txt"
     recorder = tmp_path / "python"  # stands in for the interpreter: records each stage's command, runs nothing
@@ -102,8 +102,8 @@ def test_the_entity_state_pipeline_renders_nothing_and_reports_worlddp_and_dp(tm
 
 @pytest.mark.parametrize("experiment", ["state-cube-single", "state-cube-triple", "state-scene-direct", "state-scene-composite"])
 def test_the_state_experiments_pass_their_dry_run_with_ten_times_the_tiny_frames(experiment):
-    from worlddp.pipeline.stages import override_value
     from worlddp.pipeline.dry_run import composed, dry_run
+    from worlddp.pipeline.stages import override_value
 
     exp = composed("pipeline", [f"experiment={experiment}"], resolve=False).experiment
     tiny = composed("pipeline", ["experiment=tiny"], resolve=False).experiment

@@ -91,7 +91,7 @@ def test_executor_plays_chunks_under_rollout_and_a_collector(tiny_runs):
 
     from worlddp.envs import make_env
     from worlddp.policy import ChunkExecutor
-    from worlddp.policy.executor import STEP
+    from worlddp.policy.keys import STEP
     from worlddp.runs.loaders import load_trained_policy
 
     trained = load_trained_policy(tiny_runs.policy)

@@ -22,7 +22,7 @@ import torch
 from tensordict import TensorDictBase
 
 from worlddp.envs import get_task, keys
-from worlddp.policy.hierarchical import PLAN_RATIO, TRACKING
+from worlddp.policy.keys import PLAN_RATIO, TRACKING
 
 PLAN_RATIO_OK = 0.5
 TRACKING_RATIO_OK = 1.0

@@ -32,8 +32,7 @@ from worlddp.eval.diagnostics import (
     summarise_diagnostics,
 )
 from worlddp.eval.figures import line_chart, save_episode_video
-from worlddp.policy.executor import IS_INIT
-from worlddp.policy.hierarchical import PLAN_SECONDS, SUBGOAL
+from worlddp.policy.keys import IS_INIT, PLAN_SECONDS, SUBGOAL
 
 KEPT = [keys.EPISODE_INDEX, ("next", keys.SUCCESS), ("next", keys.SUCCESS_OGBENCH), ("next", keys.CUBES_PLACED), ("next", keys.BUTTONS_MATCH)]
 VIDEO_KEYS = [keys.PIXELS, keys.GOAL_PIXELS]

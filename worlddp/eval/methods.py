@@ -30,13 +30,13 @@ from worlddp.planning.models import TrainedWorldModel
 from worlddp.policy import ChunkExecutor, TrainedPolicy
 from worlddp.policy.hierarchical import (
     DEFAULT_STAGES,
-    SUBGOAL,
     GeneratedSubgoals,
     HierarchicalPolicy,
     PlannedSubgoals,
     SubgoalScheduler,
     scored_objects,
 )
+from worlddp.policy.keys import SUBGOAL
 from worlddp.policy.mpc import RecedingChunkMPC
 from worlddp.runs.builders import build_subgoal_model
 from worlddp.runs.loaders import load_trained_policy, load_world_model

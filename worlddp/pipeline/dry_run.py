@@ -19,7 +19,6 @@ from worlddp.runs.builders import (
     build_world_model,
 )
 
-
 CONFIG_MODULE = "worlddp.conf"  # conf/ of the checkout, shipped in the package
 
 

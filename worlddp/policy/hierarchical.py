@@ -1,7 +1,8 @@
 """``HierarchicalPolicy``: WorldDP as one TorchRL policy (paper Algorithm 1 and "Hierarchical Execution").
 
-When the current plan's subgoals are used up, the ``SubgoalScheduler`` encodes the observation, plans
-with the configured planner on the latent env towards the goal slots (for the objects of the current
+At its head an ``ObservationEncoder`` encodes the observation once per step, where a level needs it
+(and the goal at an episode's first step). When the current plan's subgoals are used up, the
+``SubgoalScheduler`` plans from those states with the configured planner on the latent env towards the goal slots (for the objects of the current
 stage) and keeps the best particle's imagined frames as subgoals. Each subgoal is tracked by the
 diffusion-policy ``ChunkExecutor`` for ``steps_per_subgoal`` env steps, then the next one; after the
 last, the next stage is planned from a fresh observation (cube-triple: one cube per stage; scene-
@@ -35,31 +36,28 @@ from worlddp.planning.cost import (
     object_slot_cost,
 )
 from worlddp.planning.seeds import KeypointSeeds
-from worlddp.policy.executor import (
+from worlddp.policy.executor import ChunkExecutor
+from worlddp.policy.flat import flat_reader, synced_clock, write_flat
+from worlddp.policy.keys import (
+    CHOSEN,
+    COUNT,
+    GOAL,
+    INDEX,
     IS_INIT,
+    NEW_SUBGOAL,
+    OBSERVED,
+    OBSERVED_GOAL,
+    PLAN_RATIO,
+    PLAN_SECONDS,
+    PLAN_START,
+    PLANNED,
+    STAGE,
+    START_DISTANCE,
     STEP,
-    ChunkExecutor,
-    flat_reader,
-    synced_clock,
-    write_flat,
+    SUBGOAL,
+    TARGET,
+    TRACKING,
 )
-
-PLANNED = ("hl", "subgoals")  # (T, N, d): the imagined frames of the current plan
-PLAN_START = ("hl", "plan_start")  # (N, d): the observed slots the current plan started from
-SUBGOAL = ("hl", "subgoal")  # (N, d): the one being tracked
-INDEX = ("hl", "index")  # (1,): which subgoal; T = none left
-COUNT = ("hl", "count")  # (1,): env steps spent on it so far
-STAGE = ("hl", "stage")  # (1,): the stage of the next plan (taken mod the number of stages)
-GOAL = ("hl", "goal_slots")  # (N, d): the final goal, encoded at the first step
-CHOSEN = ("hl", "chosen_object")  # (1,): "most_changed" resolved once per episode, from its start and goal frames
-START_DISTANCE = ("hl", "start_distance")  # (O,): each object slot's distance to the goal at the episode's start
-PLAN_SECONDS = ("hl", "plan_seconds")  # (1,): wall time of the plan made at this step (0: none), encoding included
-TARGET = ("hl", "target_mask")  # (N,): the slots the last plan's cost looked at
-TRACKING = ("hl", "tracking")  # (2,): at the step a subgoal's tracking ended, (observed slots' distance to it,
-#                                the distance of the move it asked for); zeros elsewhere
-PLAN_RATIO = ("hl", "plan_ratio")  # (1,): at a planning step, the plan's last imagined frame's target-slot cost / the
-#                                    observed frame's (below 1: the plan nears the goal in imagination); 0 elsewhere
-NEVER = 2**31  # a DP step count that forces a new chunk
 
 DEFAULT_STAGES = {
     "cube-single": ["all"],
@@ -157,7 +155,8 @@ class SubgoalScheduler(TensorDictModuleBase):
     """Asks its subgoal source for new subgoals when they run out and exposes the current one at
     ``("hl", "subgoal")``; each subgoal is tracked for ``steps_per_subgoal`` env steps.
 
-    When a subgoal's tracking ends, the observation is encoded and its distance to that subgoal is
+    It reads the states the policy's ``ObservationEncoder`` wrote (``needs_observation`` says where). When
+    a subgoal's tracking ends, the observed states' distance to that subgoal is
     written at ``("hl", "tracking")`` beside the distance of the move the subgoal asked for (from the
     plan's start or the previous subgoal). With ``behind_ratio``, tracking that ended farther than
     ``behind_ratio`` x that move from its subgoal makes the policy replan from this observation instead
@@ -165,7 +164,7 @@ class SubgoalScheduler(TensorDictModuleBase):
 
     Args:
         source: ``PlannedSubgoals`` (WorldDP) or ``GeneratedSubgoals`` (HECRL*).
-        encoder: observations -> slots (images, or entity features: ``encoder_keys``).
+        encoder: observations -> slots (images, or entity features), run by the policy's head.
         steps_per_subgoal: env steps each subgoal is tracked.
         behind_ratio: see above (None: never replan early).
         scored: the objects "most_changed" may choose (default: all).
@@ -180,11 +179,15 @@ class SubgoalScheduler(TensorDictModuleBase):
             raise ValueError(f"behind_ratio={behind_ratio} must be > 0 (or null: never replan early)")
         self.source, self.encoder = source, encoder.eval()
         self.steps_per_subgoal, self.horizon, self.behind_ratio, self.scored = int(steps_per_subgoal), source.horizon, behind_ratio, scored
-        self.observation_key, self.goal_observation_key = encoder_keys(encoder)
-        self.in_keys = [self.observation_key, self.goal_observation_key, keys.EE_POS, keys.EE_VEL, IS_INIT, PLANNED, PLAN_START, INDEX, COUNT, STAGE, GOAL,
-                        CHOSEN, START_DISTANCE, TARGET, STEP]
+        self.in_keys = [OBSERVED, OBSERVED_GOAL, keys.EE_POS, keys.EE_VEL, IS_INIT, PLANNED, PLAN_START, INDEX, COUNT, STAGE, GOAL,
+                        CHOSEN, START_DISTANCE, TARGET]
         self.out_keys = [PLANNED, PLAN_START, SUBGOAL, INDEX, COUNT, STAGE, GOAL, CHOSEN, START_DISTANCE, TARGET, PLAN_SECONDS, TRACKING,
-                         PLAN_RATIO, STEP]
+                         PLAN_RATIO, NEW_SUBGOAL]
+
+    @staticmethod
+    def needs_observation(flat) -> torch.Tensor:
+        """(B,) bool: where this step observes: a new episode, or a subgoal's tracking just ended."""
+        return flat(IS_INIT).squeeze(-1) | (flat(COUNT).squeeze(-1) == 0)
 
     def specs(self) -> dict:
         n, d = self.encoder.slot_shape
@@ -215,12 +218,10 @@ class SubgoalScheduler(TensorDictModuleBase):
         rows_all = torch.arange(len(init), device=goal.device)
         tracking = torch.zeros(len(init), 2, device=goal.device)
         began = synced_clock(goal.device)
-        observe = init | (count.squeeze(-1) == 0)  # a new episode, or a subgoal's tracking just ended
-        slots = torch.zeros_like(goal)
-        if observe.any():
-            slots[observe] = self.encoder(flat(self.observation_key)[observe])
+        observe = self.needs_observation(flat)
+        slots = flat(OBSERVED)  # valid where observe
         if init.any():
-            goal[init] = self.encoder(flat(self.goal_observation_key)[init])
+            goal[init] = flat(OBSERVED_GOAL)[init]
             chosen[init] = most_changed_object(slots[init], goal[init], self.scored).unsqueeze(-1)
             start_distance[init] = object_distances(slots[init], goal[init])
             index[init], count[init], stage[init] = self.horizon, 0, 0
@@ -243,24 +244,58 @@ class SubgoalScheduler(TensorDictModuleBase):
             plan_ratio[rows] = object_slot_cost(planned[rows, -1], goal[rows], target[rows]) / observed
             plan_start[rows], index[rows], count[rows], stage[rows] = slots[rows], 0, 0, planned_stage.unsqueeze(-1) + 1
         current = planned[rows_all, index.squeeze(-1)]  # (B, N, d)
-        dp_step = torch.where(count == 0, torch.full_like(count, NEVER), flat(STEP))  # a new subgoal: a new chunk
+        new_subgoal = count == 0  # (B, 1): tracking of the current subgoal starts now (the executor samples a new chunk)
         count = count + 1
         advance = count >= self.steps_per_subgoal
         index, count = torch.where(advance, index + 1, index), torch.where(advance, torch.zeros_like(count), count)
         write_flat(tensordict, {PLANNED: planned, PLAN_START: plan_start, SUBGOAL: current, INDEX: index, COUNT: count, STAGE: stage,
                                 GOAL: goal, CHOSEN: chosen, START_DISTANCE: start_distance, TARGET: target, PLAN_SECONDS: seconds,
-                                TRACKING: tracking, PLAN_RATIO: plan_ratio, STEP: dp_step})
+                                TRACKING: tracking, PLAN_RATIO: plan_ratio, NEW_SUBGOAL: new_subgoal})
+        return tensordict
+
+
+class ObservationEncoder(TensorDictModuleBase):
+    """The head of the hierarchical policy: encodes the current observation once per step, in the rows where
+    one of ``consumers`` needs it (``needs_observation(flat) -> (B,) bool``), and the goal at an episode's
+    first step, in one call; writes ``OBSERVED`` (zeros in the other rows) and ``OBSERVED_GOAL``."""
+
+    def __init__(self, encoder: nn.Module, consumers: list):
+        super().__init__()
+        self.encoder, self.consumers = encoder.eval(), consumers
+        self.observation_key, self.goal_observation_key = encoder_keys(encoder)
+        self.in_keys = [self.observation_key, self.goal_observation_key, IS_INIT, COUNT, STEP]
+        self.out_keys = [OBSERVED, OBSERVED_GOAL]
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        flat = flat_reader(tensordict)
+        init = flat(IS_INIT).squeeze(-1)
+        need = init.clone()
+        for consumer in self.consumers:
+            need |= consumer.needs_observation(flat)
+        current, goal = flat(self.observation_key), flat(self.goal_observation_key)
+        observed = torch.zeros(len(init), *self.encoder.slot_shape, device=current.device)
+        observed_goal = torch.zeros_like(observed)
+        if need.any():
+            states = self.encoder(torch.cat([current[need], goal[init]]))  # (needed + init, N, d): one call
+            observed[need], observed_goal[init] = states[: int(need.sum())], states[int(need.sum()):]
+        write_flat(tensordict, {OBSERVED: observed, OBSERVED_GOAL: observed_goal})
         return tensordict
 
 
 class HierarchicalPolicy(TensorDictSequential):
-    """Subgoal scheduler (planner) -> diffusion-policy executor tracking the subgoal."""
+    """Observation encoder -> subgoal scheduler (planner) -> diffusion-policy executor tracking the subgoal,
+    the two levels reading the states the head encoded once."""
 
     def __init__(self, scheduler: SubgoalScheduler, executor: ChunkExecutor):
         if executor.goal_key != SUBGOAL:
             raise ValueError(f"the executor must track the scheduler's subgoal: build it with goal_key={SUBGOAL}")
-        super().__init__(scheduler, executor)
-        self.scheduler, self.executor = scheduler, executor
+        if scheduler.encoder is not executor.encoder:
+            raise ValueError("the scheduler and the executor must share one state encoder: the policy's head encodes for both")
+        executor.read_observed(NEW_SUBGOAL)
+        head = ObservationEncoder(scheduler.encoder, [scheduler, executor])
+        super().__init__(head, scheduler, executor)
+        self.head, self.scheduler, self.executor = head, scheduler, executor
 
     def primer(self) -> TensorDictPrimer:
         """The policy state of both levels as env specs (zeros at reset), for ``env.append_transform``."""

@@ -29,8 +29,8 @@ from worlddp.planning import (
     select_targets,
 )
 from worlddp.planning.seeds import KeypointSeeds
-from worlddp.policy.executor import IS_INIT, flat_reader, synced_clock, write_flat
-from worlddp.policy.hierarchical import PLAN_SECONDS
+from worlddp.policy.flat import flat_reader, synced_clock, write_flat
+from worlddp.policy.keys import IS_INIT, PLAN_SECONDS
 
 ACTIONS = ("mpc", "actions")  # (horizon * chunk, 5): the raw actions of the current plan
 STEP = ("mpc", "step")  # (1,): actions of it played
