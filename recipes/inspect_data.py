@@ -18,7 +18,7 @@ from worlddp.data import keys as dk
 from worlddp.data.dataset import PlayData
 from worlddp.data.storage import RENDITIONS
 from worlddp.envs import get_task, keys
-from worlddp.eval.figures import bar_chart, frame_grid
+from worlddp.figures import bar_chart, frame_grid
 
 
 @hydra.main(config_path="../conf", config_name="inspect_data", version_base="1.3")

@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.envs import TASKS, OGBenchTask, generate_suite, get_task
-from worlddp.eval.figures import task_sheet
+from worlddp.figures import task_sheet
 
 
 @hydra.main(config_path="../conf", config_name="show_task", version_base="1.3")

@@ -145,7 +145,7 @@ def test_a_multirun_over_rows_lands_in_one_table(micro_table, tmp_path):
 
 
 def test_the_success_chart_draws_a_bar_for_every_row_of_the_full_table():
-    from worlddp.eval.figures import bar_chart
+    from worlddp.figures import bar_chart
 
     picture = bar_chart("success", [f"row {i}" for i in range(len(ROWS))], [i / len(ROWS) for i in range(len(ROWS))])
     assert picture.size[1] > 12 * 10

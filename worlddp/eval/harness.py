@@ -31,7 +31,7 @@ from worlddp.eval.diagnostics import (
     failure_level,
     summarise_diagnostics,
 )
-from worlddp.eval.figures import line_chart, save_episode_video
+from worlddp.figures import line_chart, save_episode_video
 from worlddp.policy.keys import IS_INIT, PLAN_SECONDS, SUBGOAL
 
 KEPT = [keys.EPISODE_INDEX, ("next", keys.SUCCESS), ("next", keys.SUCCESS_OGBENCH), ("next", keys.CUBES_PLACED), ("next", keys.BUTTONS_MATCH)]

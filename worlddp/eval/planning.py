@@ -12,7 +12,7 @@ from omegaconf import DictConfig
 from worlddp.data.dataset import PlayData
 from worlddp.data.slots import open_slots
 from worlddp.envs import get_task, keys
-from worlddp.eval.figures import plan_sheet
+from worlddp.figures import plan_sheet
 from worlddp.modules.oce import SLOTS
 from worlddp.planning import (
     INIT_MEANS,

@@ -7,7 +7,7 @@ import json
 import statistics
 from pathlib import Path
 
-from worlddp.eval.figures import bar_chart
+from worlddp.figures import bar_chart
 
 SUMMARY_KEYS = (
     "success", "success_ogbench", "at_least_1_cubes", "at_least_2_cubes", "at_least_3_cubes", "success_button", "success_drawer",

@@ -16,7 +16,7 @@ from worlddp.data.entity_states import is_entity_cache
 from worlddp.data.slots import open_slots, run_slot_card
 from worlddp.data.windows import fixed_batches, window_moves
 from worlddp.envs import get_task, keys
-from worlddp.eval.figures import line_chart, rollout_sheet
+from worlddp.figures import line_chart, rollout_sheet
 from worlddp.modules.oce import SLOTS
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
 from worlddp.runs.builders import build_contact_head, build_world_model

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from worlddp.eval.figures import bar_chart, line_chart
 from worlddp.eval.report import comparison_table, diagnostics_table, gather
+from worlddp.figures import bar_chart, line_chart
 from worlddp.pipeline.stages import STAGE_CARD
 
 WM_RATIOS, DP_RATIOS = ["error_ratio_1", "error_ratio_3"], ["ratio_to_zero", "ratio_to_mean"]

@@ -12,7 +12,7 @@ from worlddp.data import keys as dk
 from worlddp.data.dataset import PlayData
 from worlddp.data.features import open_features
 from worlddp.envs import get_task, keys
-from worlddp.eval.figures import mask_comparison
+from worlddp.figures import mask_comparison
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import (
     OCELossConfig,

@@ -10,6 +10,7 @@ evaluating and checkpointing.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 from dataclasses import dataclass
@@ -79,6 +80,8 @@ def make_logger(backend: str, out_dir: Path, experiment: str, mode: str = "offli
 
     kwargs = {}
     if backend == "wandb":
+        if importlib.util.find_spec("wandb") is None:
+            raise ImportError("logger.backend=wandb needs wandb: pip install 'worlddp[wandb]' (or logger.backend=csv, which needs nothing)")
         os.environ.setdefault("WANDB_MODE", mode)
         kwargs["wandb_kwargs"] = {"mode": mode, "project": "worlddp", "dir": str(out_dir)}
     return get_logger(backend, logger_name=str(out_dir), experiment_name=experiment, **kwargs)
