@@ -151,6 +151,12 @@ class PlayData:
             dtype=torch.long,
         )
 
+    @property
+    def held_out_split(self) -> str:
+        """``val``, or ``train`` when the dataset holds no validation episode (tiny datasets): the split
+        validation and evaluation samples come from."""
+        return "val" if len(self.slots("val")) else "train"
+
     def _buffer(self, sampler, batch_size: int, *transforms: Transform) -> ReplayBuffer:
         if batch_size < 1:
             raise ValueError(f"batch_size={batch_size} must be at least 1")

@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data.play_suite import play_suite
@@ -82,17 +81,7 @@ def episode_budget(cfg: DictConfig, suite: EpisodeSuite) -> int:
 
 def _decoder(encoder):
     """Slots (K, N, d) -> entity ids (K, g, g) through the OCE decoder (None for other states)."""
-    if not hasattr(encoder, "oce"):
-        return None
-    decoder = encoder.oce.decoder
-
-    def decode(slots: torch.Tensor):
-        with torch.no_grad():
-            logits, _ = decoder(slots.reshape(-1, *slots.shape[-2:]).to(decoder.position.device))
-        grid = int(logits.shape[-1] ** 0.5)
-        return logits.argmax(1).reshape(-1, grid, grid).cpu().numpy().astype("uint8")
-
-    return decode
+    return encoder.oce.entity_map if hasattr(encoder, "oce") else None
 
 
 def _policy(cfg: DictConfig) -> TrainedPolicy:

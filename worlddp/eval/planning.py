@@ -47,7 +47,7 @@ def plan_between_frames(cfg: DictConfig, out_dir: Path) -> dict:
     oce_cfg, oce, _, _ = load_oce_run(wm.slot_card["source"]["run"])
     data = PlayData(wm.data, rendition=oce_cfg.rendition)
     data.join(open_slots(wm.data, wm.slots))
-    split = "val" if len(data.slots("val")) else "train"
+    split = data.held_out_split
     episodes = data.slots(split)
     if not 0 <= cfg.episode < len(episodes):
         raise ValueError(f"episode={cfg.episode}: the {split} split of {wm.data} has {len(episodes)} episodes")
@@ -77,11 +77,7 @@ def plan_between_frames(cfg: DictConfig, out_dir: Path) -> dict:
         "plan_distance": object_slot_cost(out[SUBGOALS][:, -1], goal, mask).item(),
         "plan_cost": out[PLAN_COST].item(),
     } | plan_latent_distance(out[PLAN], wm.latent_prior(planner_cfg.gap))
-    with torch.no_grad():
-        decoded = torch.cat([history[:, -1], out[SUBGOALS][0], goal])  # (T + 2, N, d)
-        logits, _ = oce.decoder(decoded)
-    grid = int(logits.shape[-1] ** 0.5)
-    labels = logits.argmax(1).reshape(-1, grid, grid).numpy().astype("uint8")
+    labels = oce.entity_map(torch.cat([history[:, -1], out[SUBGOALS][0], goal]))  # (T + 2, g, g)
     captions = ["start", *[f"subgoal {t + 1}" for t in range(planner_cfg.planning_horizon)], "goal"]
     pixels = rows[keys.PIXELS][-1].numpy(), goal_row[keys.PIXELS][0].numpy()
     plan_sheet(*pixels, labels, captions, scale=max(1, 128 // pixels[0].shape[-1])).save(out_dir / "plan.png")

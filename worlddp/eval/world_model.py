@@ -51,7 +51,7 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
     oce_cfg, oce = (None, None) if is_entity_cache(slot_card) else load_oce_run(slot_card["source"]["run"])[:2]
     data = PlayData(cfg.data, rendition=None if oce_cfg is None else oce_cfg.rendition)
     data.join(open_slots(cfg.data, cfg.slots))
-    split = "val" if len(data.slots("val")) else "train"
+    split = data.held_out_split
     window = min(cfg.dynamics.window, data.episode_len)
     metrics: dict = {"task": data.task, "split": split}
     with torch.no_grad():
@@ -71,10 +71,7 @@ def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | Non
     if oce is None:
         object_track_chart(shown, predicted, gaps).save(out_dir / "rollout.png")
         return metrics
-    with torch.no_grad():
-        mask_logits, _ = oce.decoder(predicted.flatten(0, 1))
-    grid = int(mask_logits.shape[-1] ** 0.5)
-    labels = mask_logits.argmax(1).reshape(*predicted.shape[:2], grid, grid).numpy().astype("uint8")
+    labels = oce.entity_map(predicted)  # (4, T, g, g)
     pixels = shown[keys.PIXELS][:, 1:].numpy()
     rollout_sheet(pixels, labels, scale=max(1, 128 // pixels.shape[-1])).save(out_dir / "rollout.png")
     return metrics

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -18,6 +19,12 @@ from worlddp.envs.masks import PATCH_COVERAGE_THRESHOLD, labels_to_masks, patch_
 from worlddp.modules.backbones import FEATURES
 
 SLOTS = "slots"  # (N, d)
+
+
+def entity_ids(mask_logits: torch.Tensor) -> np.ndarray:
+    """(B, N, P) mask logits -> (B, g, g) uint8: the most likely entity of each patch of the g x g grid."""
+    grid = int(round(mask_logits.shape[-1] ** 0.5))
+    return mask_logits.argmax(1).reshape(-1, grid, grid).cpu().numpy().astype("uint8")
 MASK_LOGITS = "mask_logits"  # (N, P)
 RECONSTRUCTION = "reconstruction"  # (P, D)
 
@@ -122,6 +129,14 @@ class ObjectCentricEncoder(nn.Module):
             mask_logits.reshape(*lead, *mask_logits.shape[1:]),
             reconstruction.reshape(*lead, *reconstruction.shape[1:]),
         )
+
+    @torch.no_grad()
+    def entity_map(self, slots: torch.Tensor) -> np.ndarray:
+        """(..., N, d) slots -> (..., g, g) uint8: the entity the decoder reads at each patch."""
+        lead = slots.shape[:-2]
+        mask_logits, _ = self.decoder(slots.reshape(-1, *slots.shape[-2:]).to(self.decoder.position.device))  # (B, N, P)
+        ids = entity_ids(mask_logits)
+        return ids.reshape(*lead, *ids.shape[1:])
 
 
 def make_oce(cfg: OCEConfig) -> TensorDictModule:

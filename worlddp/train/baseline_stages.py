@@ -54,7 +54,7 @@ def train_lewm(cfg: DictConfig, out_dir: Path) -> dict:
     windows = lambda split: data.dynamics_windows(cfg.batch_size, split=split, n_frames=n_frames, window=stride * model.cfg.history + 1, stride=stride)  # noqa: E731
     buffer = windows("train")
     buffer.set_rng(generator)
-    val = fixed_batches(windows("val" if len(data.slots("val")) else "train"), seed=1)
+    val = fixed_batches(windows(data.held_out_split), seed=1)
 
     def loss_fn(model, window):
         latents, gaps = window_moves(model, window)
@@ -116,7 +116,7 @@ def train_subgoals(cfg: DictConfig, out_dir: Path) -> dict:
     fitting = [triples.sample() for _ in range(NORMALIZER_BATCHES)]
     model.normalizer.fit(torch.cat([b[SUBGOAL] for b in fitting]), torch.cat([pair_context(b) for b in fitting]))
     triples.set_rng(generator)
-    val_triples = SubgoalTriples(data, cfg.batch_size, "val" if len(data.slots("val")) else "train", s.spacing, s.goal_horizon)
+    val_triples = SubgoalTriples(data, cfg.batch_size, data.held_out_split, s.spacing, s.goal_horizon)
     val_triples.set_rng(torch.Generator().manual_seed(1))
     val = [val_triples.sample() for _ in range(VAL_BATCHES)]
 

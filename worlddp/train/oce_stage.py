@@ -16,6 +16,7 @@ from worlddp.figures import mask_comparison
 from worlddp.modules.backbones import FEATURES, make_backbone
 from worlddp.modules.oce import (
     OCELossConfig,
+    entity_ids,
     mask_iou,
     oce_loss,
     patch_targets,
@@ -48,7 +49,7 @@ def train_oce(cfg: DictConfig, out_dir: Path) -> dict:
         _, logits, recon = model(batch[FEATURES])
         return oce_loss(logits, recon, batch[FEATURES], masks, labels, loss_cfg)
 
-    val_slots = data.slots("val") if len(data.slots("val")) else data.slots("train")
+    val_slots = data.slots(data.held_out_split)
     rows = torch.cat([s * data.episode_len + torch.arange(data.episode_len) for s in val_slots.tolist()])
     rows = rows[torch.linspace(0, len(rows) - 1, min(VAL_FRAMES, len(rows))).long()]
     val = data.gather(rows)
@@ -71,7 +72,7 @@ def train_oce(cfg: DictConfig, out_dir: Path) -> dict:
         logits = model(val[FEATURES][shown].to(model_device(model)))[1].cpu()
     picture = mask_comparison(
         val[keys.PIXELS][shown].numpy(),
-        logits.argmax(1).reshape(-1, grid, grid).numpy().astype("uint8"),
+        entity_ids(logits),
         val_labels[shown].reshape(-1, grid, grid).numpy().astype("uint8"),
         spec.entities,
         scale=max(1, 192 // size),

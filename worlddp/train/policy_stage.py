@@ -104,7 +104,7 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     policy.normalizer.fit(chunks[real], torch.cat([pair_context(b) for b in fitting]))
     mean_chunk = chunks.mean(0)  # (H, 5), padding included: the best constant chunk
     buffer.set_rng(generator)
-    split = "val" if len(data.slots("val")) else "train"
+    split = data.held_out_split
     val = fixed_batches(data.policy_pairs(cfg.batch_size, split=split, horizon=horizon), seed=1)
 
     def loss_fn(model, pairs):

@@ -51,7 +51,7 @@ def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
     windows = dict(n_frames=dyn.n_frames, window=dyn.window, stride=dyn.get("stride"))
     buffer = data.dynamics_windows(cfg.batch_size, split="train", **windows)
     buffer.set_rng(generator)
-    split = "val" if len(data.slots("val")) else "train"
+    split = data.held_out_split
     val = fixed_batches(data.dynamics_windows(cfg.batch_size, split=split, **windows), seed=1)
 
     def loss_fn(model, window):
@@ -76,7 +76,7 @@ def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
     generator = torch.Generator().manual_seed(train_cfg.seed)
     buffer = data.frames(cfg.batch_size, split="train")
     buffer.set_rng(generator)
-    split = "val" if len(data.slots("val")) else "train"
+    split = data.held_out_split
     val = fixed_batches(data.frames(cfg.batch_size, split=split), seed=1)
 
     def loss_fn(model, frames):
