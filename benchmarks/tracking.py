@@ -29,6 +29,7 @@ from worlddp.data.storage import STATES
 from worlddp.envs import keys, make_env
 from worlddp.planning.models import load_world_model
 from worlddp.policy import ChunkExecutor, load_trained_policy
+from worlddp.policy.encoder import encoder_keys
 from worlddp.policy.hierarchical import SUBGOAL
 
 
@@ -59,7 +60,10 @@ def main() -> None:
     columns = TensorDict.load_memmap(PlayData(wm.data).root / STATES)
     qpos, actions = columns[keys.QPOS].numpy(), columns["action"].float()
     executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=args.replan_every, goal_key=SUBGOAL)
-    env = make_env(wm.task, image_size=trained.image_size, look=trained.look, episodes=suite, budget=args.offset, render_masks=False, seed=0)
+    render = trained.image_size is not None  # entity states: nothing rendered
+    env = make_env(wm.task, image_size=trained.image_size or 64, look=trained.look or "fast", episodes=suite, budget=args.offset,
+                   render_masks=False, render=render, seed=0)
+    observation_key, goal_key = encoder_keys(trained.encoder)
     env.append_transform(executor.primer())
     env.append_transform(TensorDictPrimer({SUBGOAL: Unbounded(trained.encoder.slot_shape)}, default_value=0.0))
     ratios = {"real frame": [], "world model's imagination of it": []}
@@ -69,14 +73,16 @@ def main() -> None:
         for kind in ratios:
             start = env.reset()
             with torch.no_grad():
-                slots, real = trained.encoder(start[keys.PIXELS][None]), trained.encoder(start[keys.GOAL_PIXELS][None])
+                slots, real = trained.encoder(start[observation_key][None]), trained.encoder(start[goal_key][None])
                 latent = wm.model.encoder(chunk, torch.tensor([args.offset]))
                 imagined = wm.model.dynamics.rollout(slots[:, None], latent[:, None], torch.tensor([[float(args.offset)]]))[:, 0]
+            if hasattr(trained.encoder, "project"):  # as the hierarchical policy hands subgoals over
+                imagined = trained.encoder.project(imagined)
             goal = real if kind == "real frame" else imagined
             torch.manual_seed(index)
             rollout = env.rollout(args.offset, FixedGoal(executor, goal[0]), tensordict=start, auto_reset=False)
             with torch.no_grad():
-                final = trained.encoder(rollout[-1]["next", keys.PIXELS][None])
+                final = trained.encoder(rollout[-1]["next", observation_key][None])
             ratios[kind].append(float((final - real).pow(2).mean() / (slots - real).pow(2).mean()))
     env.close()
     print(f"{wm.task}: DP {args.policy}, world model {args.dynamics}, {args.pairs} held-out pairs {args.offset} steps apart")

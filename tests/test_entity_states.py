@@ -95,8 +95,14 @@ def test_normalisation_scales_groups_of_columns_alike_and_leaves_constant_ones_a
     assert torch.allclose(scale[0, 5], features[:, 0, 5].var().sqrt())
     assert scale[1].tolist() == [1.0] * ENTITY_WIDTH and scale[2, 5:].tolist() == [1.0] * 4, "constant columns are not scaled"
     assert mean[2, 0] == 1.5
-    tokens = EntityStateEncoder(mean, scale)(features)
+    encoder = EntityStateEncoder(mean, scale)
+    tokens = encoder(features)
     assert torch.allclose(tokens.mean(0)[2, 0], torch.tensor(0.0)) and tokens[:, 1].abs().sum() == 0
+    imagined = tokens + 0.01  # a model's prediction: small values where the data never varies
+    projected = encoder.project(imagined)
+    assert projected[:, 1].abs().sum() == 0 and projected[:, 2, 5:].abs().sum() == 0, "background and padding put back"
+    assert torch.equal(projected[:, 2, :3], imagined[:, 2, :3]) and torch.equal(projected[:, 0, 5], imagined[:, 0, 5])
+    assert projected[:, 2, 3:5].abs().sum() == 0, "the cube never turns here: its yaw columns are constant too"
 
 
 @pytest.fixture(scope="module")

@@ -76,6 +76,12 @@ class EntityStateEncoder(nn.Module):
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         return (features.float() - self.mean) / self.scale
 
+    def project(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Tokens (..., E, 9) a model predicted, with the columns that never change in the data (the ones left
+        unscaled: the background, the padding) put back to their value, 0: a world model's imagination leaves
+        small values there, which a policy trained on real tokens has never seen."""
+        return tokens.masked_fill(self.scale == 1.0, 0.0)
+
     @property
     def slot_shape(self) -> tuple[int, int]:
         return tuple(self.mean.shape)

@@ -234,6 +234,8 @@ class SubgoalScheduler(TensorDictModuleBase):
                 slots[rows], goal[rows], stage[rows].squeeze(-1), flat(keys.EE_POS)[rows], flat(keys.EE_VEL)[rows], chosen[rows].squeeze(-1),
                 start_distance[rows],
             )
+            if hasattr(self.encoder, "project"):  # states the encoder knows to be impossible are put right
+                planned[rows] = self.encoder.project(planned[rows])
             seconds[rows] = synced_clock(goal.device) - began
             observed = object_slot_cost(slots[rows], goal[rows], target[rows]).clamp(min=1e-12)
             plan_ratio[rows] = object_slot_cost(planned[rows, -1], goal[rows], target[rows]) / observed
