@@ -81,7 +81,10 @@ def main() -> None:
         buffer = PlayData(work / "big").dynamics_windows(128, split="all", n_frames=5, window=100)
         buffer.sample()
         times = [1e3 * timed(buffer.sample) for _ in range(50)]
-        print(f"sample 128 dynamics windows (5 in 100) from 20 000 frames: {statistics.median(times):.1f} ms (median of 50)")
+        print(
+            f"sample 128 dynamics windows (5 in 100) from 20 000 frames: {statistics.median(times):.1f} ms (median "
+            "of 50)"
+        )
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

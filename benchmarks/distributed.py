@@ -19,8 +19,16 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["stage=dynamics", "dynamics.window=100", "action_encoder.hidden=64", "action_encoder.depth=2", "action_encoder.heads=2",
-        "train.eval_every=0", "train.ckpt_every=100000", "logger.backend=none"]
+TINY = [
+    "stage=dynamics",
+    "dynamics.window=100",
+    "action_encoder.hidden=64",
+    "action_encoder.depth=2",
+    "action_encoder.heads=2",
+    "train.eval_every=0",
+    "train.ckpt_every=100000",
+    "logger.backend=none",
+]
 
 
 def wall(command: list[str]) -> float:
@@ -44,11 +52,20 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=64)
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     args = parser.parse_args()
-    common = [*TINY, f"data={args.data}", f"slots={args.slots}", f"batch_size={args.batch}", f"train.device={args.device}"]
+    common = [
+        *TINY,
+        f"data={args.data}",
+        f"slots={args.slots}",
+        f"batch_size={args.batch}",
+        f"train.device={args.device}",
+    ]
     recipe = str(ROOT / "recipes" / "train.py")
     one = steps_per_second([sys.executable, recipe], [*common, "threads=2"], args.steps)
-    two = steps_per_second([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", recipe],
-                           [*common, "threads=1"], args.steps)
+    two = steps_per_second(
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", recipe],
+        [*common, "threads=1"],
+        args.steps,
+    )
     print(f"| setting (global batch {args.batch}) | optimiser steps / s |")
     print("|---|---|")
     gpu = args.device == "cuda"

@@ -36,7 +36,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     results = {task: time_rollout(*size, args.candidates, args.steps, args.repeats) for task, size in SIZES.items()}
-    print(f"| task | slots x dim | ms per rollout ({args.candidates} candidates x {args.steps} steps, {args.threads} thread) |")
+    print(
+        f"| task | slots x dim | ms per rollout ({args.candidates} candidates x {args.steps} steps, {args.threads} "
+        "thread) |"
+    )
     print("|---|---|---|")
     for task, ms in results.items():
         n, d = SIZES[task]

@@ -58,18 +58,28 @@ def main(argv: list[str]) -> None:
     data.join(open_slots(wm.data, wm.slots))
     episodes = data.slots("val")
     generator = torch.Generator().manual_seed(0)
-    starts = [(int(episodes[torch.randint(len(episodes), (1,), generator=generator)]),
-               int(torch.randint(data.episode_len - span, (1,), generator=generator))) for _ in range(pairs)]
+    starts = [
+        (
+            int(episodes[torch.randint(len(episodes), (1,), generator=generator)]),
+            int(torch.randint(data.episode_len - span, (1,), generator=generator)),
+        )
+        for _ in range(pairs)
+    ]
     prior = wm.latent_prior(base.gap)
-    print(f"{wm.data}: {pairs} held-out pairs {span} steps apart, T={base.planning_horizon} Q={base.num_candidates} M={base.top_k} "
-          f"L={base.optim_steps} sigma={base.sigma}, {torch.get_num_threads()} thread(s)")
+    print(
+        f"{wm.data}: {pairs} held-out pairs {span} steps apart, T={base.planning_horizon} Q={base.num_candidates} "
+        f"M={base.top_k} "
+        f"L={base.optim_steps} sigma={base.sigma}, {torch.get_num_threads()} thread(s)"
+    )
     results, start_costs = {}, []
     for name, (planner_name, use_prior) in VARIANTS.items():
         planner_cfg = replace(base, name=planner_name, prior=use_prior)
         planner, seeds = make_planner(planner_cfg, wm.latent_env(planner_cfg)), wm.seeds(planner_cfg)
         costs, distances = [], []
         for k, (episode, step) in enumerate(starts):
-            rows = data.gather(torch.tensor([episode * data.episode_len + step, episode * data.episode_len + step + span]))
+            rows = data.gather(
+                torch.tensor([episode * data.episode_len + step, episode * data.episode_len + step + span])
+            )
             slots, goal = rows[SLOTS][:1, None], rows[SLOTS][1:]
             mask, reference = select_targets(slots[:, -1], goal, "all")
             start = planning_start(slots, goal, mask, reference)
@@ -83,8 +93,13 @@ def main(argv: list[str]) -> None:
         results[name] = (statistics.mean(costs), statistics.median(distances))
     reference = results["CEM, prior"][0]
     print(f"mean target-slot distance of the start frames to their goals: {statistics.mean(start_costs):.3e}")
-    print_table(["planner", "mean plan cost", "/ CEM with prior", "plan latents' distance to real ones (x typical)"],
-                [[name, f"{cost:.3e}", f"{cost / reference:.2f}", f"{distance:.2f}"] for name, (cost, distance) in results.items()])
+    print_table(
+        ["planner", "mean plan cost", "/ CEM with prior", "plan latents' distance to real ones (x typical)"],
+        [
+            [name, f"{cost:.3e}", f"{cost / reference:.2f}", f"{distance:.2f}"]
+            for name, (cost, distance) in results.items()
+        ],
+    )
 
 
 if __name__ == "__main__":

@@ -32,7 +32,9 @@ def main() -> None:
         "ParticleFilterPlanner, defaults (sigma 1, anneal 0.1)": ParticleFilterPlanner(env, **BUDGET),
         "ParticleFilterPlanner, constant sigma 1 (the paper's)": ParticleFilterPlanner(env, anneal=1.0, **BUDGET),
         "MPPIPlanner, defaults (standardised, temperature 0.5)": MPPIPlanner(env, **BUDGET),
-        "MPPIPlanner, raw returns, temperature 1 (TorchRL's)": MPPIPlanner(env, temperature=1.0, standardize=False, **BUDGET),
+        "MPPIPlanner, raw returns, temperature 1 (TorchRL's)": MPPIPlanner(
+            env, temperature=1.0, standardize=False, **BUDGET
+        ),
     }
     costs = {}
     for name, planner in planners.items():
@@ -43,7 +45,10 @@ def main() -> None:
         costs[name] = statistics.mean(runs)
     reference = costs["TorchRL CEMPlanner"]
     print(f"x <- x + a, reward -||x - target||^2, T=4 L=5 Q=100 M=10, 10 MPC steps, {args.seeds} seeds")
-    print_table(["planner", "mean final cost", "/ TorchRL CEM"], [[name, f"{cost:.4f}", f"{cost / reference:.2f}"] for name, cost in costs.items()])
+    print_table(
+        ["planner", "mean final cost", "/ TorchRL CEM"],
+        [[name, f"{cost:.4f}", f"{cost / reference:.2f}"] for name, cost in costs.items()],
+    )
 
 
 if __name__ == "__main__":

@@ -31,11 +31,16 @@ from worlddp.planning import (
 from worlddp.planning.latent_env import LatentEnv
 
 SLOTS = {"cube-single": (3, 64), "cube-triple": (5, 128)}
-PAPER = {"cube-single": dict(sigma=1.0, optim_steps=20, lambda_plan=0.1), "cube-triple": dict(sigma=0.5, optim_steps=10, lambda_plan=0.05)}
+PAPER = {
+    "cube-single": dict(sigma=1.0, optim_steps=20, lambda_plan=0.1),
+    "cube-triple": dict(sigma=0.5, optim_steps=10, lambda_plan=0.05),
+}
 GAP = 30.0
 
 
-def world(task: str, lambda_plan: float, device: str, compile: bool = False, bf16: bool = False) -> tuple[LatentEnv, CDiT, ObjectCentricCost]:
+def world(
+    task: str, lambda_plan: float, device: str, compile: bool = False, bf16: bool = False
+) -> tuple[LatentEnv, CDiT, ObjectCentricCost]:
     torch.manual_seed(0)
     n, d = SLOTS[task]
     objects = len(get_task(task).objects)
@@ -51,7 +56,9 @@ def start_of(task: str, device: str):
     return planning_start(slots, goal, *select_targets(slots[:, -1], goal, "all"))
 
 
-def per_particle_loop(dynamics: CDiT, cost: ObjectCentricCost, start, horizon: int, candidates: int, top_k: int, steps: int, sigma: float):
+def per_particle_loop(
+    dynamics: CDiT, cost: ObjectCentricCost, start, horizon: int, candidates: int, top_k: int, steps: int, sigma: float
+):
     """Algorithm 1 of the paper: each particle rolled out and scored on its own."""
     history, goal = start["slot_history"], start["goal_slots"]
     mask, ref = start["target_mask"], start["contact_ref"]
@@ -91,11 +98,15 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--full", action="store_true", help="also time full plans at the paper's settings")
     parser.add_argument("--compile", action="store_true", help="also time the PF with torch.compile of the CDiT step")
-    parser.add_argument("--bf16", action="store_true", help="also time the PF with the CDiT step under bfloat16 autocast")
+    parser.add_argument(
+        "--bf16", action="store_true", help="also time the PF with the CDiT step under bfloat16 autocast"
+    )
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    budget = dict(planning_horizon=args.horizon, optim_steps=args.optim_steps, num_candidates=args.candidates, top_k=args.top_k)
+    budget = dict(
+        planning_horizon=args.horizon, optim_steps=args.optim_steps, num_candidates=args.candidates, top_k=args.top_k
+    )
     device = args.device
     env, dynamics, cost = world(args.task, PAPER[args.task]["lambda_plan"], device)
     start = start_of(args.task, device)
@@ -107,17 +118,26 @@ def main() -> None:
             "pf": median_seconds(lambda: pf(start.clone()), args.repeats),
             "torchrl_cem": median_seconds(lambda: cem(start.clone()), args.repeats),
             "per_particle_loop": median_seconds(
-                lambda: per_particle_loop(dynamics, cost, start, args.horizon, args.candidates, args.top_k, args.optim_steps, pf.sigma), 1
+                lambda: per_particle_loop(
+                    dynamics, cost, start, args.horizon, args.candidates, args.top_k, args.optim_steps, pf.sigma
+                ),
+                1,
             ),
         }
     rollouts = args.candidates * args.optim_steps
     where = device_label(device, args.threads)
-    print(f"{args.task}: T={args.horizon}, Q={args.candidates}, M={args.top_k}, L={args.optim_steps} ({rollouts} rollouts), {where}")
+    print(
+        f"{args.task}: T={args.horizon}, Q={args.candidates}, M={args.top_k}, L={args.optim_steps} ({rollouts} "
+        f"rollouts), {where}"
+    )
     print("| planner | s per plan |")
     print("|---|---|")
     for name, value in times.items():
         print(f"| {name} | {value:.2f} |")
-    print(f"pf / torchrl_cem: {times['pf'] / times['torchrl_cem']:.2f}x   per_particle_loop / pf: {times['per_particle_loop'] / times['pf']:.1f}x")
+    print(
+        f"pf / torchrl_cem: {times['pf'] / times['torchrl_cem']:.2f}x   per_particle_loop / pf: "
+        f"{times['per_particle_loop'] / times['pf']:.1f}x"
+    )
     if args.bf16:
         _, seconds = pf_variant(args.task, device, start, budget, args.repeats, bf16=True)
         print(f"| pf, bf16 CDiT step | {seconds:.2f} |")
@@ -133,7 +153,9 @@ def main() -> None:
             planner = ParticleFilterPlanner(env, 3, paper["optim_steps"], 600, 10, sigma=paper["sigma"])
             start = start_of(task, device)
             with torch.inference_mode():
-                print(f"| {task} | L={paper['optim_steps']} | {median_seconds(lambda: planner(start.clone()), 1):.1f} s |")
+                print(
+                    f"| {task} | L={paper['optim_steps']} | {median_seconds(lambda: planner(start.clone()), 1):.1f} s |"
+                )
 
 
 if __name__ == "__main__":

@@ -22,7 +22,12 @@ SLOTS = {"cube-single": (3, 64), "cube-triple": (5, 128), "scene": (7, 1024)}
 
 
 def ms_per_chunk(num_slots: int, slot_dim: int, steps: int, repeats: int, device: str, compile: bool = False) -> float:
-    policy = DiffusionPolicy(DiffusionPolicyConfig(num_slots=num_slots, slot_dim=slot_dim)).eval().compile_denoiser(compile).to(device)
+    policy = (
+        DiffusionPolicy(DiffusionPolicyConfig(num_slots=num_slots, slot_dim=slot_dim))
+        .eval()
+        .compile_denoiser(compile)
+        .to(device)
+    )
     context = torch.randn(1, policy.cfg.context_dim, device=device)
     policy.sample(context, steps)  # warm-up
     return 1e3 * median_seconds(lambda: policy.sample(context, steps), repeats)
@@ -38,10 +43,16 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     device = args.device
     extra = " DDIM-10 compiled ms | compiled / eager |" if args.compile else ""
-    print(f"| task | slots x dim | DDIM-10 ms / chunk | 100 steps ms / chunk | ratio |{extra}   ({device_label(device, args.threads)}, batch 1)")
+    print(
+        f"| task | slots x dim | DDIM-10 ms / chunk | 100 steps ms / chunk | ratio |{extra}   "
+        f"({device_label(device, args.threads)}, batch 1)"
+    )
     print("|---|---|---|---|---|" + ("---|---|" if args.compile else ""))
     for task, (n, d) in SLOTS.items():
-        fast, slow = ms_per_chunk(n, d, 10, args.repeats, device), ms_per_chunk(n, d, 100, max(1, args.repeats // 2), device)
+        fast, slow = (
+            ms_per_chunk(n, d, 10, args.repeats, device),
+            ms_per_chunk(n, d, 100, max(1, args.repeats // 2), device),
+        )
         row = f"| {task} | {n} x {d} | {fast:.0f} | {slow:.0f} | {slow / fast:.1f}x |"
         if args.compile:
             compiled = ms_per_chunk(n, d, 10, args.repeats, device, compile=True)

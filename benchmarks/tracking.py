@@ -61,8 +61,16 @@ def main() -> None:
     qpos, actions = columns[keys.QPOS].numpy(), columns["action"].float()
     executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=args.replan_every, goal_key=SUBGOAL)
     render = trained.image_size is not None  # entity states: nothing rendered
-    env = make_env(wm.task, image_size=trained.image_size or 64, look=trained.look or "fast", episodes=suite, budget=args.offset,
-                   render_masks=False, render=render, seed=0)
+    env = make_env(
+        wm.task,
+        image_size=trained.image_size or 64,
+        look=trained.look or "fast",
+        episodes=suite,
+        budget=args.offset,
+        render_masks=False,
+        render=render,
+        seed=0,
+    )
     observation_key, goal_key = encoder_keys(trained.encoder)
     env.append_transform(executor.primer())
     env.append_transform(TensorDictPrimer({SUBGOAL: Unbounded(trained.encoder.slot_shape)}, default_value=0.0))
@@ -75,7 +83,9 @@ def main() -> None:
             with torch.no_grad():
                 slots, real = trained.encoder(start[observation_key][None]), trained.encoder(start[goal_key][None])
                 latent = wm.model.encoder(chunk, torch.tensor([args.offset]))
-                imagined = wm.model.dynamics.rollout(slots[:, None], latent[:, None], torch.tensor([[float(args.offset)]]))[:, 0]
+                imagined = wm.model.dynamics.rollout(
+                    slots[:, None], latent[:, None], torch.tensor([[float(args.offset)]])
+                )[:, 0]
             if hasattr(trained.encoder, "project"):  # as the hierarchical policy hands subgoals over
                 imagined = trained.encoder.project(imagined)
             goal = real if kind == "real frame" else imagined
@@ -85,9 +95,14 @@ def main() -> None:
                 final = trained.encoder(rollout[-1]["next", observation_key][None])
             ratios[kind].append(float((final - real).pow(2).mean() / (slots - real).pow(2).mean()))
     env.close()
-    print(f"{wm.task}: DP {args.policy}, world model {args.dynamics}, {args.pairs} held-out pairs {args.offset} steps apart")
-    print_table(["the DP tracks", "final / start distance to the real goal frame (median)", "per pair"],
-                [[kind, f"{statistics.median(v):.2f}", " ".join(f"{x:.2f}" for x in v)] for kind, v in ratios.items()])
+    print(
+        f"{wm.task}: DP {args.policy}, world model {args.dynamics}, {args.pairs} held-out pairs {args.offset} steps "
+        "apart"
+    )
+    print_table(
+        ["the DP tracks", "final / start distance to the real goal frame (median)", "per pair"],
+        [[kind, f"{statistics.median(v):.2f}", " ".join(f"{x:.2f}" for x in v)] for kind, v in ratios.items()],
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Compute the frozen backbone's patch features of every frame of a rendition, once, into the dataset.
 
-    python recipes/cache_features.py data=data/cube-single rendition=64px-fast backbone=pixels
+python recipes/cache_features.py data=data/cube-single rendition=64px-fast backbone=pixels
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """State pass of the play data: OGBench oracles through TorchRL collectors into a dataset directory.
 
-    python recipes/collect.py task=cube-single episodes=100 episode_len=200 workers=2 out=data/cube-single
-    python recipes/collect.py ... workers=4 collector.backend=distributed   # TorchRL's DistributedCollector (torch.distributed)
+python recipes/collect.py task=cube-single episodes=100 episode_len=200 workers=2 out=data/cube-single
+python recipes/collect.py ... workers=4 collector.backend=distributed   # TorchRL's DistributedCollector
 """
 
 from __future__ import annotations
@@ -16,7 +16,12 @@ from worlddp.data.collect import CollectionConfig, collect
 @hydra.main(config_path="../conf", config_name="collect", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     config = CollectionConfig(
-        task=cfg.task, episodes=cfg.episodes, episode_len=cfg.episode_len, seed=cfg.seed, oracle=cfg.oracle, noise=cfg.noise
+        task=cfg.task,
+        episodes=cfg.episodes,
+        episode_len=cfg.episode_len,
+        seed=cfg.seed,
+        oracle=cfg.oracle,
+        noise=cfg.noise,
     )
     options = OmegaConf.to_container(cfg.collector.options, resolve=True)
     card = collect(cfg.out, config, workers=cfg.workers, backend=cfg.collector.backend, options=options)

@@ -5,7 +5,7 @@
     python recipes/evaluate.py task=cube-single method=dp policy_run=runs/policy suite=play
     python recipes/evaluate.py -m method=worlddp,dp planner=pf,cem ...     # then recipes/report.py
     python recipes/evaluate.py -m row=worlddp,wo_pf,wo_cp,dp40,dinowm runs=PIPELINE_DIR   # the paper's rows
-    python recipes/evaluate.py ... device=cuda workers=4 collector.backend=distributed     # GPU policies, torch.distributed workers
+    python recipes/evaluate.py ... device=cuda workers=4 collector.backend=distributed  # GPU policies, 4 workers
 """
 
 from __future__ import annotations
@@ -34,8 +34,16 @@ def main(cfg: DictConfig) -> dict:
     suite = episode_suite(cfg, cfg.task)
     budget = episode_budget(cfg, suite)
     metrics = evaluate_method(
-        method, suite, budget, out_dir, workers=cfg.workers, seed=cfg.seed, videos=cfg.videos, device=cfg.device,
-        backend=cfg.collector.backend, options=OmegaConf.to_container(cfg.collector.options, resolve=True),
+        method,
+        suite,
+        budget,
+        out_dir,
+        workers=cfg.workers,
+        seed=cfg.seed,
+        videos=cfg.videos,
+        device=cfg.device,
+        backend=cfg.collector.backend,
+        options=OmegaConf.to_container(cfg.collector.options, resolve=True),
     )
     metrics |= {"suite": suite.source or str(cfg.suite), "suite_kind": suite.kind}
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))

@@ -1,6 +1,6 @@
 """Evaluate a trained world model: open-loop error vs. copying, contact AUROC, and a rollout picture.
 
-    python recipes/evaluate_wm.py dynamics_run=runs/dynamics contact_run=runs/contact
+python recipes/evaluate_wm.py dynamics_run=runs/dynamics contact_run=runs/contact
 """
 
 from __future__ import annotations
@@ -21,7 +21,9 @@ from worlddp.eval.world_model import evaluate_world_model
 def main(cfg: DictConfig) -> dict:
     torch.set_num_threads(1)
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    metrics = evaluate_world_model(cfg.dynamics_run, cfg.contact_run, out_dir, cfg.batch_size, cfg.planner_gap, cfg.planner_horizon)
+    metrics = evaluate_world_model(
+        cfg.dynamics_run, cfg.contact_run, out_dir, cfg.batch_size, cfg.planner_gap, cfg.planner_horizon
+    )
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()})
     return metrics

@@ -42,8 +42,15 @@ def main(cfg: DictConfig) -> dict:
         buffer = data.frames(cfg.frames, split="all")
         buffer.set_rng(torch.Generator().manual_seed(cfg.seed))
         batch = buffer.sample()
-        captions = [f"ep {e} t {t}" for e, t in zip(batch[dk.EPISODE].squeeze(-1).tolist(), batch[dk.STEP].squeeze(-1).tolist())]
-        grid = frame_grid(batch[keys.PIXELS].numpy(), batch[dk.ENTITY_LABELS].numpy(), captions, scale=max(1, 96 // batch[keys.PIXELS].shape[-1]))
+        captions = [
+            f"ep {e} t {t}" for e, t in zip(batch[dk.EPISODE].squeeze(-1).tolist(), batch[dk.STEP].squeeze(-1).tolist())
+        ]
+        grid = frame_grid(
+            batch[keys.PIXELS].numpy(),
+            batch[dk.ENTITY_LABELS].numpy(),
+            captions,
+            scale=max(1, 96 // batch[keys.PIXELS].shape[-1]),
+        )
         grid.save(out / "frames.png")
     print(f"wrote {out / 'contact.png'}" + ("" if rendition is None else f" and {out / 'frames.png'}"))
     return {"counts": counts, "contact": dict(zip(spec.objects, touched))}

@@ -1,7 +1,7 @@
 """Write an evaluation suite (start and goal states per episode) as a JSON manifest.
 
-    python recipes/make_suite.py task=cube-single suite=trajectory out=suites/cube-single.json
-    python recipes/make_suite.py task=cube-triple suite=layout episodes=50 seed=1000 out=suites/cube-triple.json
+python recipes/make_suite.py task=cube-single suite=trajectory out=suites/cube-single.json
+python recipes/make_suite.py task=cube-triple suite=layout episodes=50 seed=1000 out=suites/cube-triple.json
 """
 
 from __future__ import annotations
@@ -28,7 +28,9 @@ def main(cfg: DictConfig) -> Path:
     if cfg.suite == "trajectory":
         suite = trajectory_suite(task, cfg.episodes, offset=cfg.offset, seed=0 if cfg.seed is None else cfg.seed)
     else:
-        suite = generate_suite(task, num_episodes=cfg.episodes, seed=DEFAULT_SUITE_SEED if cfg.seed is None else cfg.seed)
+        suite = generate_suite(
+            task, num_episodes=cfg.episodes, seed=DEFAULT_SUITE_SEED if cfg.seed is None else cfg.seed
+        )
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir) / f"{task}-{cfg.suite}.json"
     path = suite.save(out)
     print(f"wrote {cfg.episodes} {task} {cfg.suite} episodes to {path}")

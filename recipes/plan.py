@@ -1,7 +1,7 @@
 """Plan once between two frames of a held-out episode and look at it: time, cost, subgoals as masks.
 
-    python recipes/plan.py dynamics_run=runs/dynamics contact_run=runs/contact planner=pf
-    python recipes/plan.py dynamics_run=runs/dynamics contact_run=runs/contact planner=cem
+python recipes/plan.py dynamics_run=runs/dynamics contact_run=runs/contact planner=pf
+python recipes/plan.py dynamics_run=runs/dynamics contact_run=runs/contact planner=cem
 """
 
 from __future__ import annotations

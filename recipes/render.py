@@ -1,6 +1,6 @@
 """Render pass of the play data: pixels and entity-label maps of every stored frame.
 
-    python recipes/render.py data=data/cube-single image_size=64 look=fast workers=2
+python recipes/render.py data=data/cube-single image_size=64 look=fast workers=2
 """
 
 from __future__ import annotations

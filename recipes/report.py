@@ -1,6 +1,6 @@
 """Gather evaluation runs into one table in the paper's layout (report.md) and a bar chart (report.png).
 
-    python recipes/report.py runs='[multirun/2026-12-13/10-00-00]'
+python recipes/report.py runs='[multirun/2026-12-13/10-00-00]'
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Write one PNG per task: start, goal and their entity masks, as the env gives them.
 
-    python recipes/show_task.py                      # all four tasks, 224 px, faithful look
-    python recipes/show_task.py task=scene-direct image_size=64 look=fast hydra.run.dir=/tmp/show
+python recipes/show_task.py                      # all four tasks, 224 px, faithful look
+python recipes/show_task.py task=scene-direct image_size=64 look=fast hydra.run.dir=/tmp/show
 """
 
 from __future__ import annotations

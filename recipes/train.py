@@ -1,12 +1,13 @@
 """Train one stage of WorldDP on the shared trainer.
 
-    python recipes/train.py stage=oce data=data/cube-single rendition=64px-fast backbone=pixels
-    python recipes/train.py stage=dynamics data=data/cube-single slots=NAME train.lr=1e-4 train.final_lr=1e-7
-    python recipes/train.py stage=policy data=data/cube-single slots=NAME train.lr=1e-4 train.weight_decay=1e-6 batch_size=48
-    python recipes/train.py stage=oce data=... hydra.run.dir=RUN resume=true   # continue RUN bit-for-bit
-    python recipes/train.py stage=lewm data=data/cube-single rendition=64px-fast lewm.image_size=64 lewm.patch_size=8
-    python recipes/train.py stage=subgoals data=data/cube-single slots=NAME       # HECRL*'s subgoal generator
-    torchrun --nproc_per_node=2 recipes/train.py stage=dynamics ... threads=1     # data-parallel (DDP), same global batch
+python recipes/train.py stage=oce data=data/cube-single rendition=64px-fast backbone=pixels
+python recipes/train.py stage=dynamics data=data/cube-single slots=NAME train.lr=1e-4 train.final_lr=1e-7
+python recipes/train.py stage=policy data=data/cube-single slots=NAME train.lr=1e-4 train.weight_decay=1e-6
+    batch_size=48
+python recipes/train.py stage=oce data=... hydra.run.dir=RUN resume=true   # continue RUN bit-for-bit
+python recipes/train.py stage=lewm data=data/cube-single rendition=64px-fast lewm.image_size=64 lewm.patch_size=8
+python recipes/train.py stage=subgoals data=data/cube-single slots=NAME       # HECRL*'s subgoal generator
+torchrun --nproc_per_node=2 recipes/train.py stage=dynamics ... threads=1     # data-parallel (DDP), same global batch
 """
 
 from __future__ import annotations
@@ -25,8 +26,12 @@ from worlddp.train.policy_stage import train_policy
 from worlddp.train.world_model_stage import train_contact, train_dynamics
 
 STAGES = {
-    "oce": train_oce, "dynamics": train_dynamics, "contact": train_contact, "policy": train_policy,
-    "lewm": train_lewm, "subgoals": train_subgoals,
+    "oce": train_oce,
+    "dynamics": train_dynamics,
+    "contact": train_contact,
+    "policy": train_policy,
+    "lewm": train_lewm,
+    "subgoals": train_subgoals,
 }
 
 

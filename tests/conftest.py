@@ -60,23 +60,65 @@ def tiny_runs(tmp_path_factory) -> TinyRuns:
     def check(result: subprocess.CompletedProcess) -> None:
         assert result.returncode == 0, result.stderr[-3000:]
 
-    check(run_script("recipes/cache_features.py", f"data={root}", "rendition=32px-fast", f"hydra.run.dir={tmp / 'cache'}"))
-    check(run_script(
-        "recipes/train.py", "stage=oce", f"data={root}", "rendition=32px-fast", "batch_size=4", "train.steps=6",
-        "train.ckpt_every=3", "train.eval_every=3", "train.log_every=1", "oce.decoder_hidden=32", f"hydra.run.dir={tmp / 'oce'}",
-    ))
+    check(
+        run_script("recipes/cache_features.py", f"data={root}", "rendition=32px-fast", f"hydra.run.dir={tmp / 'cache'}")
+    )
+    check(
+        run_script(
+            "recipes/train.py",
+            "stage=oce",
+            f"data={root}",
+            "rendition=32px-fast",
+            "batch_size=4",
+            "train.steps=6",
+            "train.ckpt_every=3",
+            "train.eval_every=3",
+            "train.log_every=1",
+            "oce.decoder_hidden=32",
+            f"hydra.run.dir={tmp / 'oce'}",
+        )
+    )
     check(run_script("recipes/encode.py", f"data={root}", f"run={tmp / 'oce'}", f"hydra.run.dir={tmp / 'enc'}"))
     (name,) = [p.name for p in (root / SLOT_DIR).iterdir()]
     small = ["batch_size=4", "train.steps=4", "train.eval_every=2", "train.log_every=1", "threads=1"]
-    check(run_script(
-        "recipes/train.py", "stage=dynamics", f"data={root}", f"slots={name}", *small, "dynamics.depth=2", "dynamics.window=12",
-        "action_encoder.hidden=32", "action_encoder.depth=1", "action_encoder.heads=2", f"hydra.run.dir={tmp / 'dyn'}",
-    ))
-    check(run_script("recipes/train.py", "stage=contact", f"data={root}", f"slots={name}", *small, f"hydra.run.dir={tmp / 'contact'}"))
-    check(run_script(
-        "recipes/train.py", "stage=policy", f"data={root}", f"slots={name}", *small, "policy.horizon=8", "policy.hidden=32",
-        "policy.depth=1", f"hydra.run.dir={tmp / 'policy'}",
-    ))
+    check(
+        run_script(
+            "recipes/train.py",
+            "stage=dynamics",
+            f"data={root}",
+            f"slots={name}",
+            *small,
+            "dynamics.depth=2",
+            "dynamics.window=12",
+            "action_encoder.hidden=32",
+            "action_encoder.depth=1",
+            "action_encoder.heads=2",
+            f"hydra.run.dir={tmp / 'dyn'}",
+        )
+    )
+    check(
+        run_script(
+            "recipes/train.py",
+            "stage=contact",
+            f"data={root}",
+            f"slots={name}",
+            *small,
+            f"hydra.run.dir={tmp / 'contact'}",
+        )
+    )
+    check(
+        run_script(
+            "recipes/train.py",
+            "stage=policy",
+            f"data={root}",
+            f"slots={name}",
+            *small,
+            "policy.horizon=8",
+            "policy.hidden=32",
+            "policy.depth=1",
+            f"hydra.run.dir={tmp / 'policy'}",
+        )
+    )
     return TinyRuns(root, name, tmp / "oce", tmp / "dyn", tmp / "contact", tmp / "policy")
 
 

@@ -50,27 +50,35 @@ def test_negative_collection_noise_is_refused_before_a_card_is_written(tmp_path)
     from worlddp.data.collect import collect
 
     with pytest.raises(ValueError, match="noise=-0.5 must be a finite number >= 0"):
-        collect(tmp_path / "data", CollectionConfig("cube-single", episodes=1, episode_len=5, noise=-0.5), progress=False)
+        collect(
+            tmp_path / "data", CollectionConfig("cube-single", episodes=1, episode_len=5, noise=-0.5), progress=False
+        )
     assert not (tmp_path / "data").exists()
 
 
-@pytest.mark.parametrize(("key", "value", "message"), [
-    ("steps", 0, "train.steps=0 must be a whole number >= 1"),
-    ("lr", "fast", "train.lr='fast' must be a finite number >= 0"),
-    ("lr", 0.0, "train.lr=0 would not train"),
-    ("final_lr", math.nan, "train.final_lr=nan must be a finite number"),
-])
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("steps", 0, "train.steps=0 must be a whole number >= 1"),
+        ("lr", "fast", "train.lr='fast' must be a finite number >= 0"),
+        ("lr", 0.0, "train.lr=0 would not train"),
+        ("final_lr", math.nan, "train.final_lr=nan must be a finite number"),
+    ],
+)
 def test_training_settings_are_checked_with_their_key(key, value, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         TrainConfig(**{key: value})
 
 
-@pytest.mark.parametrize(("values", "message"), [
-    ({"sigma": math.nan}, "planner.sigma=nan must be a positive finite number"),
-    ({"sigma": -1.0}, "planner.sigma=-1.0 must be a positive finite number"),
-    ({"name": "cem", "top_k": 1}, "cem refits a std to its elites and needs top_k >= 2"),
-    ({"anneal": 0.0}, r"planner.anneal=0.0 must be in \(0, 1\]"),
-])
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"sigma": math.nan}, "planner.sigma=nan must be a positive finite number"),
+        ({"sigma": -1.0}, "planner.sigma=-1.0 must be a positive finite number"),
+        ({"name": "cem", "top_k": 1}, "cem refits a std to its elites and needs top_k >= 2"),
+        ({"anneal": 0.0}, r"planner.anneal=0.0 must be in \(0, 1\]"),
+    ],
+)
 def test_planner_settings_that_would_give_nan_plans_are_refused(values, message):
     with pytest.raises(ValueError, match=message):
         PlannerConfig(**values)
@@ -81,9 +89,13 @@ def test_sampling_refuses_empty_batches_and_horizons_longer_than_the_episodes(ti
     before = _tree(tiny_runs.data)
     with pytest.raises(ValueError, match="batch_size=0 must be at least 1"):
         data.frames(0)
-    with pytest.raises(ValueError, match="policy horizon=40 needs episodes longer than 40 steps.*pass policy.horizon < 12"):
+    with pytest.raises(
+        ValueError, match="policy horizon=40 needs episodes longer than 40 steps.*pass policy.horizon < 12"
+    ):
         data.policy_pairs(8, horizon=40)
-    with pytest.raises(ValueError, match="dynamics window=100 steps is longer than the episodes.*pass dynamics.window <= 12"):
+    with pytest.raises(
+        ValueError, match="dynamics window=100 steps is longer than the episodes.*pass dynamics.window <= 12"
+    ):
         data.dynamics_windows(10, window=100)
     assert _tree(tiny_runs.data) == before
 
@@ -91,7 +103,9 @@ def test_sampling_refuses_empty_batches_and_horizons_longer_than_the_episodes(ti
 def test_a_run_of_the_wrong_stage_is_named_with_the_stage_it_should_be(tiny_runs):
     from worlddp.runs.loaders import load_trained_policy
 
-    with pytest.raises(ValueError, match=f"{tiny_runs.oce} is a stage=oce run; pass a recipes/train.py run of stage=policy"):
+    with pytest.raises(
+        ValueError, match=f"{tiny_runs.oce} is a stage=oce run; pass a recipes/train.py run of stage=policy"
+    ):
         load_trained_policy(tiny_runs.oce)
     with pytest.raises(ValueError, match="stage=dynamics or lewm"):
         run_config(tiny_runs.policy, ("dynamics", "lewm"))
@@ -137,10 +151,20 @@ def test_resuming_from_a_truncated_checkpoint_fails_and_leaves_the_run_as_it_was
     (run / "last.pt").write_bytes((tiny_runs.policy / "last.pt").read_bytes()[:1000])
     before = _tree(run)
     result = run_script(
-        "recipes/train.py", "stage=policy", f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", "batch_size=4", "train.steps=6",
-        "policy.horizon=8", "policy.hidden=32", "policy.depth=1", "resume=true", f"hydra.run.dir={run}",
+        "recipes/train.py",
+        "stage=policy",
+        f"data={tiny_runs.data}",
+        f"slots={tiny_runs.slots}",
+        "batch_size=4",
+        "train.steps=6",
+        "policy.horizon=8",
+        "policy.hidden=32",
+        "policy.depth=1",
+        "resume=true",
+        f"hydra.run.dir={run}",
     )
     assert result.returncode != 0 and f"{run / 'last.pt'} cannot be read" in result.stderr
     after = _tree(run)
-    assert {p: v for p, v in after.items() if p.suffix != ".log"} == {p: v for p, v in before.items() if p.suffix != ".log"}, \
-        "the run's config and checkpoint are untouched"
+    assert {p: v for p, v in after.items() if p.suffix != ".log"} == {
+        p: v for p, v in before.items() if p.suffix != ".log"
+    }, "the run's config and checkpoint are untouched"

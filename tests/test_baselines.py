@@ -23,7 +23,20 @@ from worlddp.policy.mpc import CHUNKS, RecedingChunkMPC
 
 from .conftest import run_script
 
-ROWS = ["worlddp", "wo_pf", "wo_cp", "image_cost", "wo_oce", "wo_dp", "worlddp_dp100", "dp40", "dp100", "hecrl", "dinowm", "lewm"]
+ROWS = [
+    "worlddp",
+    "wo_pf",
+    "wo_cp",
+    "image_cost",
+    "wo_oce",
+    "wo_dp",
+    "worlddp_dp100",
+    "dp40",
+    "dp100",
+    "hecrl",
+    "dinowm",
+    "lewm",
+]
 
 
 def test_sigreg_scores_gaussian_embeddings_below_collapsed_and_stretched_ones():
@@ -102,7 +115,13 @@ def micro_table(micro_pipeline):
     """The micro pipeline's directory after the baseline and ablation training stages of micro-table."""
     root, first = micro_pipeline
     assert first.returncode == 0, first.stderr[-3000:]
-    result = run_script("recipes/pipeline.py", "experiment=micro-table", "experiment.table.rows=[]", f"hydra.run.dir={root}", timeout=600)
+    result = run_script(
+        "recipes/pipeline.py",
+        "experiment=micro-table",
+        "experiment.table.rows=[]",
+        f"hydra.run.dir={root}",
+        timeout=600,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.count("skipped") == 13 and "[20/20] lewm: done" in result.stdout
     return root
@@ -115,9 +134,20 @@ def test_every_row_builds_from_config_and_completes_one_episode(micro_table, row
     from worlddp.eval.report import method_label
     from worlddp.pipeline.dry_run import composed
 
-    small = ["planner.num_candidates=8", "planner.top_k=2", "planner.optim_steps=1", "planner.gap=3", "steps_per_subgoal=4"]
+    small = [
+        "planner.num_candidates=8",
+        "planner.top_k=2",
+        "planner.optim_steps=1",
+        "planner.gap=3",
+        "steps_per_subgoal=4",
+    ]
     if row in ("dinowm", "lewm"):  # 4 chunks of 2 steps: inside the micro world models' 12-step windows
-        small = ["method.planner.num_candidates=8", "method.planner.top_k=2", "method.planner.optim_steps=1", "method.chunk=2"]
+        small = [
+            "method.planner.num_candidates=8",
+            "method.planner.top_k=2",
+            "method.planner.optim_steps=1",
+            "method.chunk=2",
+        ]
     cfg = composed("evaluate", [f"row={row}", f"runs={micro_table}", "suite=layout", "episodes=1", "videos=0", *small])
     method = METHODS[cfg.method.name](cfg)
     metrics = evaluate_method(method, episode_suite(cfg, cfg.task), 10, tmp_path, workers=1, seed=0, videos=0)
@@ -130,9 +160,23 @@ def test_every_row_builds_from_config_and_completes_one_episode(micro_table, row
 def test_a_multirun_over_rows_lands_in_one_table(micro_table, tmp_path):
     sweep = tmp_path / "sweep"
     result = run_script(
-        "recipes/evaluate.py", "-m", "row=dinowm,wo_cp", f"runs={micro_table}", "episodes=1", "budget=6", "videos=0",
-        "++method.planner.num_candidates=8", "++method.planner.top_k=2", "++method.planner.optim_steps=1", "++method.chunk=2",
-        "planner.num_candidates=8", "planner.top_k=2", "planner.optim_steps=1", "planner.gap=3", "steps_per_subgoal=3", "suite=layout",
+        "recipes/evaluate.py",
+        "-m",
+        "row=dinowm,wo_cp",
+        f"runs={micro_table}",
+        "episodes=1",
+        "budget=6",
+        "videos=0",
+        "++method.planner.num_candidates=8",
+        "++method.planner.top_k=2",
+        "++method.planner.optim_steps=1",
+        "++method.chunk=2",
+        "planner.num_candidates=8",
+        "planner.top_k=2",
+        "planner.optim_steps=1",
+        "planner.gap=3",
+        "steps_per_subgoal=3",
+        "suite=layout",
         f"hydra.sweep.dir={sweep}",
     )
     assert result.returncode == 0, result.stderr[-3000:]

@@ -81,7 +81,9 @@ def test_render_replays_stored_states_exactly(tiny):
     for row in (0, 27, 59):
         from worlddp.envs.state import SimState
 
-        sim.set_state(SimState(columns.get(keys.QPOS)[row].double().numpy(), columns.get(keys.QVEL)[row].double().numpy()))
+        sim.set_state(
+            SimState(columns.get(keys.QPOS)[row].double().numpy(), columns.get(keys.QVEL)[row].double().numpy())
+        )
         assert np.array_equal(sim.render().transpose(2, 0, 1), rendition[keys.PIXELS][row].numpy())
         assert np.array_equal(sim.render_labels(), rendition[dk.ENTITY_LABELS][row].numpy())
     sim.close()
@@ -136,7 +138,9 @@ def listed(card: Path) -> int:
 
 def run_until_killed(command: list[str], card: Path, min_episodes: int, timeout: float = 120) -> None:
     """Start ``command`` and SIGKILL it once ``card`` lists ``min_episodes`` episodes (before it ends)."""
-    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    process = subprocess.Popen(
+        command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
     start = time.time()
     try:
         while time.time() - start < timeout:
@@ -157,7 +161,9 @@ def test_sigkill_then_rerun_gives_exactly_the_uninterrupted_episodes(tmp_path):
     command = [sys.executable, "recipes/collect.py", *config, f"out={killed}", f"hydra.run.dir={tmp_path / 'run'}"]
     run_until_killed(command + ["workers=2"], killed / CARD, min_episodes=2)
     assert 2 <= load_card(killed)["counts"]["episodes"] < 8
-    subprocess.run(command + ["workers=2", "collector.backend=distributed"], cwd=ROOT, check=True, capture_output=True, timeout=300)
+    subprocess.run(
+        command + ["workers=2", "collector.backend=distributed"], cwd=ROOT, check=True, capture_output=True, timeout=300
+    )
     for key in (keys.QPOS, keys.QVEL, dk.ACTION, keys.CONTACT, dk.STEP):
         ref, got = by_episode(reference, key), by_episode(killed, key)
         assert sorted(got) == sorted(ref) == list(range(8)), "every episode exactly once"
@@ -174,7 +180,14 @@ def test_sigkill_of_the_render_pass_then_rerun_completes_it_identically(tmp_path
     card["renditions"] = {}
     (root / CARD).write_text(json.dumps(card))
     rendition_card = root / "renditions" / "64px-fast" / "rendition.json"
-    command = [sys.executable, "recipes/render.py", f"data={root}", "image_size=64", "look=fast", f"hydra.run.dir={tmp_path / 'run'}"]
+    command = [
+        sys.executable,
+        "recipes/render.py",
+        f"data={root}",
+        "image_size=64",
+        "look=fast",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
     run_until_killed(command, rendition_card, min_episodes=1)
     subprocess.run(command, cwd=ROOT, check=True, capture_output=True, timeout=300)
     ours = TensorDict.load_memmap(root / "renditions" / "64px-fast")
@@ -253,7 +266,10 @@ def test_scene_play_data_touches_the_scene(tmp_path):
 def test_inspect_data_prints_counts_and_writes_its_pictures(tiny, tmp_path):
     result = subprocess.run(
         [sys.executable, "recipes/inspect_data.py", f"data={tiny}", "rendition=64px-fast", f"hydra.run.dir={tmp_path}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "train: 3 episodes, 60 frames" in result.stdout and "gripper touches cube" in result.stdout

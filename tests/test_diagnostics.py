@@ -28,18 +28,30 @@ def _cube_episode(distances: list[float]) -> TensorDict:
     tracking[2] = torch.tensor([0.5, 1.0])
     plan_ratio = torch.zeros(steps, 1)
     plan_ratio[0] = 0.2
-    return TensorDict({
-        keys.CUBE_POS: before, keys.GOAL_CUBE_POS: goal, TRACKING: tracking, PLAN_RATIO: plan_ratio,
-        "next": {keys.CUBE_POS: after, keys.GOAL_CUBE_POS: goal, keys.SUCCESS: success},
-    }, batch_size=[steps])
+    return TensorDict(
+        {
+            keys.CUBE_POS: before,
+            keys.GOAL_CUBE_POS: goal,
+            TRACKING: tracking,
+            PLAN_RATIO: plan_ratio,
+            "next": {keys.CUBE_POS: after, keys.GOAL_CUBE_POS: goal, keys.SUCCESS: success},
+        },
+        batch_size=[steps],
+    )
 
 
 def test_distances_success_at_any_step_tracking_and_plans_of_an_episode():
     record = episode_diagnostics(_cube_episode([0.25, 0.10, 0.20]), "cube-single")
     assert record["objects"] == ["cube"]
-    assert [round(v, 3) for v in record["initial_distance"] + record["final_distance"] + record["best_distance"]] == [0.3, 0.2, 0.1]
+    assert [round(v, 3) for v in record["initial_distance"] + record["final_distance"] + record["best_distance"]] == [
+        0.3,
+        0.2,
+        0.1,
+    ]
     assert record["success_any_step"] and record["tracking"] == [[0.5, 1.0]] and record["plan_ratios"] == [0.2]
-    assert scored_names("scene-direct") == ["button_0", "button_1", "drawer", "window"], "the scene's cube is not scored"
+    assert scored_names("scene-direct") == ["button_0", "button_1", "drawer", "window"], (
+        "the scene's cube is not scored"
+    )
 
 
 def test_a_failed_episode_is_put_at_the_level_its_figures_point_at():
@@ -49,8 +61,17 @@ def test_a_failed_episode_is_put_at_the_level_its_figures_point_at():
     assert failure_level(base | {"plan_ratios": [0.9, 0.8]}) == "planning"
     assert failure_level(base | {"tracking": [[1.2, 1.0], [0.9, 0.5]]}) == "tracking"
     assert failure_level(base) == "world model"
-    records = [base | {"initial_distance": [0.2], "final_distance": [0.1], "success_any_step": False, "failure_level": "world model"},
-               base | {"initial_distance": [0.2], "final_distance": [0.3], "success_any_step": True, "failure_level": "planning"}]
+    records = [
+        base
+        | {
+            "initial_distance": [0.2],
+            "final_distance": [0.1],
+            "success_any_step": False,
+            "failure_level": "world model",
+        },
+        base
+        | {"initial_distance": [0.2], "final_distance": [0.3], "success_any_step": True, "failure_level": "planning"},
+    ]
     summary = summarise_diagnostics(records)
     assert abs(summary["median_final_over_initial"] - 1.0) < 1e-9 and summary["success_any_step"] == 0.5
     assert summary["failures"] == {"planning": 1, "world model": 1}

@@ -14,12 +14,32 @@ import torch
 
 from .conftest import ROOT, run_script
 
-TINY_DYNAMICS = ["stage=dynamics", "batch_size=4", "dynamics.depth=1", "dynamics.window=12", "action_encoder.hidden=32", "action_encoder.depth=1",
-                 "action_encoder.heads=2", "train.eval_every=0", "train.log_every=1", "threads=1", "logger.backend=none"]
+TINY_DYNAMICS = [
+    "stage=dynamics",
+    "batch_size=4",
+    "dynamics.depth=1",
+    "dynamics.window=12",
+    "action_encoder.hidden=32",
+    "action_encoder.depth=1",
+    "action_encoder.heads=2",
+    "train.eval_every=0",
+    "train.log_every=1",
+    "threads=1",
+    "logger.backend=none",
+]
 
 
 def _torchrun(*args: str) -> list[str]:
-    return [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nnodes=1", "--nproc_per_node=2", "recipes/train.py", *args]
+    return [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nnodes=1",
+        "--nproc_per_node=2",
+        "recipes/train.py",
+        *args,
+    ]
 
 
 def _weights(run) -> dict:
@@ -36,7 +56,9 @@ def test_two_ddp_ranks_train_like_one_process_with_the_same_global_batch(tiny_ru
     args = [f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", *TINY_DYNAMICS, "train.steps=5"]
     single = run_script("recipes/train.py", *args, f"hydra.run.dir={tmp_path / 'one'}")
     assert single.returncode == 0, single.stderr[-3000:]
-    ddp = subprocess.run(_torchrun(*args, f"hydra.run.dir={tmp_path / 'two'}"), cwd=ROOT, capture_output=True, text=True, timeout=300)
+    ddp = subprocess.run(
+        _torchrun(*args, f"hydra.run.dir={tmp_path / 'two'}"), cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
     assert ddp.returncode == 0, ddp.stderr[-3000:]
     one, two = _weights(tmp_path / "one"), _weights(tmp_path / "two")
     _assert_same(one, two)
@@ -46,10 +68,21 @@ def test_two_ddp_ranks_train_like_one_process_with_the_same_global_batch(tiny_ru
 
 def test_a_killed_ddp_run_resumes_to_where_an_uninterrupted_run_ends(tiny_runs, tmp_path):
     steps = 150
-    args = [f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", *TINY_DYNAMICS, f"train.steps={steps}", "train.ckpt_every=10"]
+    args = [
+        f"data={tiny_runs.data}",
+        f"slots={tiny_runs.slots}",
+        *TINY_DYNAMICS,
+        f"train.steps={steps}",
+        "train.ckpt_every=10",
+    ]
     run = tmp_path / "ddp"
-    process = subprocess.Popen(_torchrun(*args, f"hydra.run.dir={run}"), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                               start_new_session=True)
+    process = subprocess.Popen(
+        _torchrun(*args, f"hydra.run.dir={run}"),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     deadline = time.time() + 180
     while not (run / "last.pt").exists() and time.time() < deadline and process.poll() is None:
         time.sleep(0.05)
@@ -58,9 +91,13 @@ def test_a_killed_ddp_run_resumes_to_where_an_uninterrupted_run_ends(tiny_runs, 
     assert process.returncode == -signal.SIGKILL, "killed mid-run"
     killed_at = torch.load(run / "last.pt", map_location="cpu", weights_only=False)["step"]
     assert 0 < killed_at < steps
-    resumed = subprocess.run(_torchrun(*args, "resume=true", f"hydra.run.dir={run}"), cwd=ROOT, capture_output=True, text=True, timeout=300)
+    resumed = subprocess.run(
+        _torchrun(*args, "resume=true", f"hydra.run.dir={run}"), cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
     assert resumed.returncode == 0, resumed.stderr[-3000:]
-    whole = subprocess.run(_torchrun(*args, f"hydra.run.dir={tmp_path / 'whole'}"), cwd=ROOT, capture_output=True, text=True, timeout=300)
+    whole = subprocess.run(
+        _torchrun(*args, f"hydra.run.dir={tmp_path / 'whole'}"), cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
     assert whole.returncode == 0, whole.stderr[-3000:]
     assert torch.load(run / "last.pt", map_location="cpu", weights_only=False)["step"] == steps
     _assert_same(_weights(run), _weights(tmp_path / "whole"), atol=1e-7)

@@ -110,7 +110,9 @@ def test_latent_env_passes_specs_and_runs_torchrls_cem_at_any_batch_size():
     planner = CEMPlanner(env, planning_horizon=2, optim_steps=2, num_candidates=8, top_k=2)
     mask = torch.tensor([0.0, 0.0, 1.0])
     for batch in ((), (4,)):
-        start = planning_start(torch.randn(*batch, 1, 3, 64), torch.randn(*batch, 3, 64), mask.expand(*batch, 3), torch.ones(*batch, 1))
+        start = planning_start(
+            torch.randn(*batch, 1, 3, 64), torch.randn(*batch, 3, 64), mask.expand(*batch, 3), torch.ones(*batch, 1)
+        )
         with torch.no_grad():
             assert planner(start.clone())["action"].shape == (*batch, 32)
     # each env step is one batched CDiT step on the 1-frame history; the reward telescopes the goal distance

@@ -82,16 +82,29 @@ def test_a_known_state_gives_known_tokens():
     qpos = torch.zeros(9)
     qpos[2:5] = torch.tensor([0.4, -0.1, 0.02])
     qpos[5:9] = torch.tensor([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])  # (w, x, y, z): 30 degrees about z
-    tokens = entity_features(layout, [0.1, 0.2, 0.3], [math.pi / 2], [0.0, 0.5, -0.5], [0.25], qpos,
-                             button_states=[1, 0], drawer_pos=[-0.16], window_pos=[0.2])
+    tokens = entity_features(
+        layout,
+        [0.1, 0.2, 0.3],
+        [math.pi / 2],
+        [0.0, 0.5, -0.5],
+        [0.25],
+        qpos,
+        button_states=[1, 0],
+        drawer_pos=[-0.16],
+        window_pos=[0.2],
+    )
     assert tokens.shape == (7, ENTITY_WIDTH)
-    expected = torch.tensor([
-        [0.1, 0.2, 0.3, 1.0, 0.0, 0.25, 0.0, 0.5, -0.5],  # robot: position, sin / cos yaw, gripper, velocity
-        [0.0] * 9,  # background
-        [0.4, -0.1, 0.02, math.sin(4 * yaw), math.cos(4 * yaw), 0, 0, 0, 0],  # cube: position, sin / cos of 4 x yaw
-        [1.0, 0, 0, 0, 0, 0, 0, 0, 0], [0.0] * 9,  # the two buttons
-        [-0.16, 0, 0, 0, 0, 0, 0, 0, 0], [0.2, 0, 0, 0, 0, 0, 0, 0, 0],  # drawer, window
-    ])
+    expected = torch.tensor(
+        [
+            [0.1, 0.2, 0.3, 1.0, 0.0, 0.25, 0.0, 0.5, -0.5],  # robot: position, sin / cos yaw, gripper, velocity
+            [0.0] * 9,  # background
+            [0.4, -0.1, 0.02, math.sin(4 * yaw), math.cos(4 * yaw), 0, 0, 0, 0],  # cube: position, sin / cos of 4 x yaw
+            [1.0, 0, 0, 0, 0, 0, 0, 0, 0],
+            [0.0] * 9,  # the two buttons
+            [-0.16, 0, 0, 0, 0, 0, 0, 0, 0],
+            [0.2, 0, 0, 0, 0, 0, 0, 0, 0],  # drawer, window
+        ]
+    )
     assert torch.allclose(tokens, expected, atol=1e-6)
 
 
@@ -102,9 +115,13 @@ def test_normalisation_scales_groups_of_columns_alike_and_leaves_constant_ones_a
     features[:, 0, 5] = torch.tensor([0.0, 0.0, 1.0, 1.0])  # the gripper opens and closes
     mean, scale = normalisation(features, entities)
     x_var = features[:, 2, 0].var()
-    assert torch.allclose(scale[2, :3], (x_var / 3).sqrt().expand(3)), "x, y, z share one scale: distances stay isotropic"
+    assert torch.allclose(scale[2, :3], (x_var / 3).sqrt().expand(3)), (
+        "x, y, z share one scale: distances stay isotropic"
+    )
     assert torch.allclose(scale[0, 5], features[:, 0, 5].var().sqrt())
-    assert scale[1].tolist() == [1.0] * ENTITY_WIDTH and scale[2, 5:].tolist() == [1.0] * 4, "constant columns are not scaled"
+    assert scale[1].tolist() == [1.0] * ENTITY_WIDTH and scale[2, 5:].tolist() == [1.0] * 4, (
+        "constant columns are not scaled"
+    )
     assert mean[2, 0] == 1.5
     encoder = EntityStateEncoder(mean, scale)
     tokens = encoder(features)
@@ -129,7 +146,11 @@ def test_the_cache_holds_the_normalised_tokens_an_env_observes_in_the_same_state
     card = read_json(root / "slots" / name / SLOT_CARD)
     encoder, image_size, look = load_state_encoder(root, card)
     assert (image_size, look) == (None, None) and encoder.slot_shape == (3, ENTITY_WIDTH)
-    assert (card["num_slots"], card["slot_dim"]) == (3, ENTITY_WIDTH) and card["source"]["entities"] == ["robot", "background", "cube"]
+    assert (card["num_slots"], card["slot_dim"]) == (3, ENTITY_WIDTH) and card["source"]["entities"] == [
+        "robot",
+        "background",
+        "cube",
+    ]
     data, cache = PlayData(root), open_slots(root, name)
     env = make_env("cube-single", seed=0, render=False)
     sim = env.base_env._env.sim
@@ -166,11 +187,21 @@ def tiny_state_worlddp(task: str, encoder: EntityStateEncoder) -> HierarchicalPo
     """Untrained, tiny models on entity tokens (9-d, a 16-wide CDiT)."""
     torch.manual_seed(0)
     n = len(get_task(task).entities)
-    cdit = CDiT(CDiTConfig(num_slots=n, slot_dim=ENTITY_WIDTH, latent_dim=4, depth=1, heads=2, max_context=1, hidden=16))
-    cost = ObjectCentricCost(ContactHead(ContactHeadConfig(hidden=8, num_objects=n - 2), n * ENTITY_WIDTH), flatten_slots, 0.1)
+    cdit = CDiT(
+        CDiTConfig(num_slots=n, slot_dim=ENTITY_WIDTH, latent_dim=4, depth=1, heads=2, max_context=1, hidden=16)
+    )
+    cost = ObjectCentricCost(
+        ContactHead(ContactHeadConfig(hidden=8, num_objects=n - 2), n * ENTITY_WIDTH), flatten_slots, 0.1
+    )
     planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, cost, latent_dim=4, gap=5), 2, 1, 8, 2)
-    scheduler = SubgoalScheduler(PlannedSubgoals(planner, DEFAULT_STAGES[task]), encoder, 3, scored=scored_objects(task))
-    dp = DiffusionPolicy(DiffusionPolicyConfig(num_slots=n, slot_dim=ENTITY_WIDTH, horizon=4, hidden=16, depth=1, heads=2, inference_steps=2))
+    scheduler = SubgoalScheduler(
+        PlannedSubgoals(planner, DEFAULT_STAGES[task]), encoder, 3, scored=scored_objects(task)
+    )
+    dp = DiffusionPolicy(
+        DiffusionPolicyConfig(
+            num_slots=n, slot_dim=ENTITY_WIDTH, horizon=4, hidden=16, depth=1, heads=2, inference_steps=2
+        )
+    )
     return HierarchicalPolicy(scheduler, ChunkExecutor(dp, encoder, goal_key=SUBGOAL))
 
 
@@ -223,14 +254,29 @@ def test_the_report_puts_the_four_tasks_in_the_papers_layout_beside_its_numbers(
     base = {"method": "worlddp", "planner": "pf", "suite_kind": "trajectory", "episodes": 50}
     runs = [
         base | {"task": "cube-single", "success": 0.62},
-        base | {"task": "cube-triple", "success": 0.1, "at_least_1_cubes": 0.9, "at_least_2_cubes": 0.4, "at_least_3_cubes": 0.1},
-        base | {"task": "scene-direct", "success": 0.5, "success_button": 0.75, "success_drawer": 0.5, "success_window": None},
+        base
+        | {
+            "task": "cube-triple",
+            "success": 0.1,
+            "at_least_1_cubes": 0.9,
+            "at_least_2_cubes": 0.4,
+            "at_least_3_cubes": 0.1,
+        },
+        base
+        | {
+            "task": "scene-direct",
+            "success": 0.5,
+            "success_button": 0.75,
+            "success_drawer": 0.5,
+            "success_window": None,
+        },
         base | {"task": "scene-composite", "success": 0.0, "button_press": 0.25},
         base | {"task": "cube-single", "success": 0.99, "suite_kind": "layout"},  # not the paper's protocol: left out
         {"method": "dp", "policy_horizon": 40, "suite_kind": "trajectory", "task": "cube-single", "success": 0.3},
     ]
     lines = {line.split(" | ")[0].strip("| "): line for line in paper_layout_table(runs).splitlines()}
     assert lines["method"].count("|") == len(PAPER_COLUMNS) + 2
-    assert lines["WorldDP"] == "| WorldDP | 62 (72) | 90 (100) | 40 (72) | 10 (30) | 75 (81.25) | 50 (76.47) | – (64.71) | 50 (74) | 25 (60) | 0 (20) |"
+    cells = "62 (72) | 90 (100) | 40 (72) | 10 (30) | 75 (81.25) | 50 (76.47) | – (64.71) | 50 (74) | 25 (60) | 0 (20)"
+    assert lines["WorldDP"] == f"| WorldDP | {cells} |"
     assert lines["DP40"].startswith("| DP40 | 30 (0) | – (42) |")
     assert lines["LeWM"].startswith("| LeWM | – (0) |"), "the paper's rows without runs of ours stay, for comparison"

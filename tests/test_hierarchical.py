@@ -38,13 +38,24 @@ from worlddp.policy.keys import (
 SIZE, DIM = 32, 8
 
 
-def tiny_worlddp(task: str, stages=None, steps_per_subgoal: int = 3, horizon: int = 2, behind_ratio=None, skip_placed=False) -> HierarchicalPolicy:
+def tiny_worlddp(
+    task: str, stages=None, steps_per_subgoal: int = 3, horizon: int = 2, behind_ratio=None, skip_placed=False
+) -> HierarchicalPolicy:
     """Untrained, tiny models of the right shapes for ``task`` (32 px images, 8-d slots)."""
     torch.manual_seed(0)
     n = len(get_task(task).entities)
     backbone = make_backbone("pixels", 4)
-    oce = ObjectCentricEncoder(OCEConfig(num_slots=n, slot_dim=DIM, feature_dim=backbone.feature_dim, num_patches=(SIZE // 4) ** 2,
-                                         attention_dim=16, decoder_hidden=16, decoder_layers=1))
+    oce = ObjectCentricEncoder(
+        OCEConfig(
+            num_slots=n,
+            slot_dim=DIM,
+            feature_dim=backbone.feature_dim,
+            num_patches=(SIZE // 4) ** 2,
+            attention_dim=16,
+            decoder_hidden=16,
+            decoder_layers=1,
+        )
+    )
     encoder = SlotEncoder(backbone.module, oce)
     cdit = CDiT(CDiTConfig(num_slots=n, slot_dim=DIM, latent_dim=4, depth=1, heads=2, max_context=1))
     cost = ObjectCentricCost(ContactHead(ContactHeadConfig(hidden=8, num_objects=n - 2), n * DIM), flatten_slots, 0.1)
@@ -52,8 +63,12 @@ def tiny_worlddp(task: str, stages=None, steps_per_subgoal: int = 3, horizon: in
     from worlddp.policy.hierarchical import DEFAULT_STAGES
 
     source = PlannedSubgoals(planner, stages or DEFAULT_STAGES[task], skip_placed=skip_placed)
-    scheduler = SubgoalScheduler(source, encoder, steps_per_subgoal, behind_ratio=behind_ratio, scored=scored_objects(task))
-    dp = DiffusionPolicy(DiffusionPolicyConfig(num_slots=n, slot_dim=DIM, horizon=4, hidden=16, depth=1, heads=2, inference_steps=2))
+    scheduler = SubgoalScheduler(
+        source, encoder, steps_per_subgoal, behind_ratio=behind_ratio, scored=scored_objects(task)
+    )
+    dp = DiffusionPolicy(
+        DiffusionPolicyConfig(num_slots=n, slot_dim=DIM, horizon=4, hidden=16, depth=1, heads=2, inference_steps=2)
+    )
     return HierarchicalPolicy(scheduler, ChunkExecutor(dp, encoder, goal_key=SUBGOAL))
 
 
@@ -90,7 +105,9 @@ def test_each_subgoal_of_a_plan_is_tracked_for_its_steps_and_every_one_runs_insi
     env = tiny_env("cube-single", policy, budget=12)
     rollout = env.rollout(12, policy)
     assert (rollout[PLAN_SECONDS].squeeze(-1) > 0).nonzero().flatten().tolist() == [0]
-    assert rollout[INDEX].flatten().tolist() == [0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3], "the subgoal index after each step"
+    assert rollout[INDEX].flatten().tolist() == [0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3], (
+        "the subgoal index after each step"
+    )
     assert torch.equal(rollout[SUBGOAL][9], rollout[PLANNED][9][2]), "step 9 tracks the third subgoal"
     ended = (rollout[TRACKING].abs().sum(-1) > 0).nonzero().flatten().tolist()
     assert ended == [4, 8], "a subgoal's tracking is measured on the observation after its last step"
@@ -98,7 +115,9 @@ def test_each_subgoal_of_a_plan_is_tracked_for_its_steps_and_every_one_runs_insi
 
 
 def test_tracking_that_falls_behind_replans_from_the_observation():
-    policy = tiny_worlddp("cube-single", steps_per_subgoal=4, horizon=3, behind_ratio=1e-9)  # every subgoal counts as missed
+    policy = tiny_worlddp(
+        "cube-single", steps_per_subgoal=4, horizon=3, behind_ratio=1e-9
+    )  # every subgoal counts as missed
     env = tiny_env("cube-single", policy, budget=12)
     rollout = env.rollout(12, policy)
     assert (rollout[PLAN_SECONDS].squeeze(-1) > 0).nonzero().flatten().tolist() == [0, 4, 8]
@@ -111,7 +130,9 @@ def test_the_scene_direct_target_is_chosen_once_per_episode_among_the_scored_obj
     env = tiny_env("scene-direct", policy, budget=6)
     rollout = env.rollout(6, policy)
     chosen = rollout[CHOSEN].flatten().tolist()
-    assert len(set(chosen)) == 1 and chosen[0] in scored_objects("scene-direct") and chosen[0] != 0, "never the unscored cube"
+    assert len(set(chosen)) == 1 and chosen[0] in scored_objects("scene-direct") and chosen[0] != 0, (
+        "never the unscored cube"
+    )
     assert rollout[TARGET].argmax(-1).tolist() == [2 + chosen[0]] * 6
     env.close()
 
@@ -132,7 +153,9 @@ def test_the_policy_state_persists_under_a_collector():
     from torchrl.collectors import Collector
 
     policy = tiny_worlddp("cube-single")
-    collector = Collector(lambda: tiny_env("cube-single", policy, budget=8), policy, frames_per_batch=5, total_frames=10)
+    collector = Collector(
+        lambda: tiny_env("cube-single", policy, budget=8), policy, frames_per_batch=5, total_frames=10
+    )
     batches = list(collector)
     collector.shutdown()
     planned = (torch.cat([b[PLAN_SECONDS] for b in batches]).squeeze(-1) > 0).nonzero().flatten().tolist()
@@ -194,10 +217,16 @@ def test_each_frame_goes_through_the_backbone_and_the_oce_at_most_once_per_env_s
 
 def test_the_diffusion_policy_alone_encodes_once_per_step_too():
     policy = tiny_worlddp("cube-single")
-    executor = ChunkExecutor(policy.executor.policy, SlotEncoder(policy.scheduler.encoder.backbone, policy.scheduler.encoder.oce), replan_every=1)
+    executor = ChunkExecutor(
+        policy.executor.policy,
+        SlotEncoder(policy.scheduler.encoder.backbone, policy.scheduler.encoder.oce),
+        replan_every=1,
+    )
     calls, seen = _count_calls(executor.encoder.oce), []
     env = make_env("cube-single", image_size=SIZE, look="fast", seed=0, budget=6, render_masks=False)
     env.append_transform(executor.primer())
     env.rollout(6, executor, callback=lambda *_: seen.append(calls[0]))  # not after the last step
-    assert [*seen, calls[0]] == [1, 2, 3, 4, 5, 6], "a chunk every step: one call each, the goal frame batched with the first"
+    assert [*seen, calls[0]] == [1, 2, 3, 4, 5, 6], (
+        "a chunk every step: one call each, the goal frame batched with the first"
+    )
     env.close()

@@ -53,7 +53,7 @@ def test_no_import_cycles_between_packages():
     def visit(room: str, trail: list[str]) -> None:
         for target in sorted(graph.get(room, ())):
             if target in trail:
-                cycles.append(" -> ".join(trail[trail.index(target):] + [target]))
+                cycles.append(" -> ".join(trail[trail.index(target) :] + [target]))
             elif len(trail) < len(graph):
                 visit(target, trail + [target])
 
@@ -64,4 +64,6 @@ def test_no_import_cycles_between_packages():
 
 def test_the_walk_sees_a_real_import():
     graph = package_graph()
-    assert "runs" in graph["eval"] and "modules" in graph["data"] and "runs" in graph["train"], "the graph is read from the code"
+    assert "runs" in graph["eval"] and "modules" in graph["data"] and "runs" in graph["train"], (
+        "the graph is read from the code"
+    )

@@ -96,12 +96,18 @@ def to_transformers_names(state: dict) -> dict:
         for part in ("weight", "bias"):
             q, k, v = state[b + f"attn.qkv.{part}"].chunk(3)
             out |= {e + f"attention.attention.query.{part}": q, e + f"attention.attention.key.{part}": k}
-            out |= {e + f"attention.attention.value.{part}": v, e + f"attention.output.dense.{part}": state[b + f"attn.proj.{part}"]}
+            out |= {
+                e + f"attention.attention.value.{part}": v,
+                e + f"attention.output.dense.{part}": state[b + f"attn.proj.{part}"],
+            }
             for n in ("norm1", "norm2"):
                 out[e + f"{n}.{part}"] = state[b + f"{n}.{part}"]
             for n in ("fc1", "fc2"):
                 out[e + f"mlp.{n}.{part}"] = state[b + f"mlp.{n}.{part}"]
-        out[e + "layer_scale1.lambda1"], out[e + "layer_scale2.lambda1"] = state[b + "ls1.gamma"], state[b + "ls2.gamma"]
+        out[e + "layer_scale1.lambda1"], out[e + "layer_scale2.lambda1"] = (
+            state[b + "ls1.gamma"],
+            state[b + "ls2.gamma"],
+        )
     return out
 
 
@@ -175,7 +181,9 @@ def test_backbone_and_cache_mismatch_raise(tmp_path):
     render(root, image_size=32, look="fast", progress=False)
     cache_features(root, "32px-fast", make_backbone("pixels", 4), progress=False)
     assert open_features(root, "32px-fast", make_backbone("pixels", 4))["features"].shape == (12, 64, 80)
-    with pytest.raises(FeatureCacheMismatch, match="no feature cache for rendition 32px-fast and backbone pixels .patch 8"):
+    with pytest.raises(
+        FeatureCacheMismatch, match="no feature cache for rendition 32px-fast and backbone pixels .patch 8"
+    ):
         open_features(root, "32px-fast", make_backbone("pixels", 8))
     render(root, image_size=16, look="fast", progress=False)
     with pytest.raises(FeatureCacheMismatch, match="rendition 16px-fast"):
@@ -200,18 +208,30 @@ def test_the_training_recipes_write_metrics_checkpoints_logs_and_pictures(tiny_r
     small = ["batch_size=4", "train.steps=4", "train.eval_every=2", "train.log_every=1", "threads=1"]
     tmp = runs.oce.parent
     from_reconstruction = run_script(
-        "recipes/train.py", "stage=contact", f"data={runs.data}", f"slots={runs.slots}", "contact.input=reconstruction", *small,
+        "recipes/train.py",
+        "stage=contact",
+        f"data={runs.data}",
+        f"slots={runs.slots}",
+        "contact.input=reconstruction",
+        *small,
         f"hydra.run.dir={tmp / 'contact-recon'}",
     )
     assert from_reconstruction.returncode == 0, from_reconstruction.stderr[-2000:]
     evaluated = run_script(
-        "recipes/evaluate_wm.py", f"dynamics_run={runs.dynamics}", f"contact_run={runs.contact}",
-        "batch_size=4", "planner_gap=2", "planner_horizon=3", f"hydra.run.dir={tmp / 'wm'}",
+        "recipes/evaluate_wm.py",
+        f"dynamics_run={runs.dynamics}",
+        f"contact_run={runs.contact}",
+        "batch_size=4",
+        "planner_gap=2",
+        "planner_horizon=3",
+        f"hydra.run.dir={tmp / 'wm'}",
     )
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
     metrics = json.loads((tmp / "wm" / "metrics.json").read_text())
     assert {"error_ratio_1", "error_ratio_4", "auroc_cube"} <= set(metrics)
-    assert {"planner_ratio_3", "planner_object_ratio_1", "planner_object_ratio_3"} <= set(metrics), "the planner's own moves"
+    assert {"planner_ratio_3", "planner_object_ratio_1", "planner_object_ratio_3"} <= set(metrics), (
+        "the planner's own moves"
+    )
     assert (tmp / "wm" / "rollout.png").stat().st_size > 1000
 
 

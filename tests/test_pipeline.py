@@ -15,11 +15,25 @@ def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(micr
     assert first.returncode == 0, first.stderr[-3000:]
     assert "[13/13] eval-cube-single-trajectory-dp: done" in first.stdout
     expected = [
-        "data/dataset.json", "data/renditions/32px-fast/rendition.json", "oce/last.pt", "oce/oce_masks.png", "dynamics/last.pt",
-        "contact/last.pt", "policy/last.pt", "evaluate_wm/rollout.png", "eval-cube-single-trajectory-worlddp-pf/metrics.json",
-        "eval-cube-single-trajectory-worlddp-cem/episode_000.gif", "eval-cube-single-trajectory-dp/results.md",
-        "eval-cube-single-trajectory-dp/distance.png", "suites/cube-single-trajectory.json", "report.md", "success.png",
-        "curve_oce.png", "curve_dynamics.png", "curve_contact.png", "curve_policy.png",
+        "data/dataset.json",
+        "data/renditions/32px-fast/rendition.json",
+        "oce/last.pt",
+        "oce/oce_masks.png",
+        "dynamics/last.pt",
+        "contact/last.pt",
+        "policy/last.pt",
+        "evaluate_wm/rollout.png",
+        "eval-cube-single-trajectory-worlddp-pf/metrics.json",
+        "eval-cube-single-trajectory-worlddp-cem/episode_000.gif",
+        "eval-cube-single-trajectory-dp/results.md",
+        "eval-cube-single-trajectory-dp/distance.png",
+        "suites/cube-single-trajectory.json",
+        "report.md",
+        "success.png",
+        "curve_oce.png",
+        "curve_dynamics.png",
+        "curve_contact.png",
+        "curve_policy.png",
     ]
     missing = [path for path in expected if not (root / path).exists()]
     assert not missing, missing
@@ -33,15 +47,25 @@ def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(micr
             assert gif.n_frames == 5 and gif.size == (panels * 32 * 2, 32 * 2)
     metrics = json.loads((root / "eval-cube-single-trajectory-worlddp-cem" / "metrics.json").read_text())
     assert metrics["planner"] == "cem" and metrics["plans"] >= 1 and metrics["plan_seconds_median"] > 0
-    assert metrics["suite_kind"] == "trajectory" and {"initial_distance", "final_distance", "tracking"} <= set(metrics["per_episode"][0])
+    assert metrics["suite_kind"] == "trajectory" and {"initial_distance", "final_distance", "tracking"} <= set(
+        metrics["per_episode"][0]
+    )
     assert "## Where the episodes fail" in report
     table = run_script("recipes/report.py", f"runs=[{root}]", f"hydra.run.dir={tmp_path / 'report'}")
     assert table.returncode == 0, table.stderr[-3000:]
-    assert "WorldDP w/o PF (CEM)" in (tmp_path / "report" / "report.md").read_text() and (tmp_path / "report" / "report.png").exists()
+    assert (
+        "WorldDP w/o PF (CEM)" in (tmp_path / "report" / "report.md").read_text()
+        and (tmp_path / "report" / "report.png").exists()
+    )
     again = run_script("recipes/pipeline.py", "experiment=micro", f"hydra.run.dir={root}", timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stdout.count("skipped") == 13 and "running" not in again.stdout
-    changed = run_script("recipes/pipeline.py", "experiment=micro", 'experiment.contact=["batch_size=8","train.steps=4"]', f"hydra.run.dir={root}")
+    changed = run_script(
+        "recipes/pipeline.py",
+        "experiment=micro",
+        'experiment.contact=["batch_size=8","train.steps=4"]',
+        f"hydra.run.dir={root}",
+    )
     assert changed.returncode != 0 and "stage contact" in changed.stderr and "other settings" in changed.stderr
     assert (root / "contact" / "last.pt").exists(), "nothing already written is lost"
 
@@ -58,7 +82,10 @@ def test_paper_experiments_pass_their_dry_run(experiment):
 
 def test_an_inconsistent_override_fails_naming_bothoverride_values(tmp_path):
     result = run_script(
-        "recipes/pipeline.py", "experiment=paper-cube-single", "dry_run=true", 'experiment.oce=["oce=cube-single","oce.num_slots=4"]',
+        "recipes/pipeline.py",
+        "experiment=paper-cube-single",
+        "dry_run=true",
+        'experiment.oce=["oce=cube-single","oce.num_slots=4"]',
         f"hydra.run.dir={tmp_path}",
     )
     assert result.returncode != 0
@@ -76,8 +103,13 @@ def test_the_device_goes_to_the_model_stages_and_not_into_their_settings(tmp_pat
     experiment = composed("pipeline", ["experiment=micro"]).experiment
     run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None, device="cuda")
     # each line: -m worlddp.recipes.<recipe> <first argument> ...
-    commands = {line.split()[1].rsplit(".", 1)[-1] + ".py " + line.split()[2]: line for line in calls.read_text().splitlines()}
-    assert "train.device=cuda" in commands["train.py stage=oce"] and "train.device=cuda" in commands["train.py stage=policy"]
+    commands = {
+        line.split()[1].rsplit(".", 1)[-1] + ".py " + line.split()[2]: line for line in calls.read_text().splitlines()
+    }
+    assert (
+        "train.device=cuda" in commands["train.py stage=oce"]
+        and "train.device=cuda" in commands["train.py stage=policy"]
+    )
     assert "device=cuda" in commands["cache_features.py data=" + str(tmp_path / "run" / "data")]
     evaluations = [c for c in calls.read_text().splitlines() if "evaluate.py" in c]
     assert evaluations and all(" device=cuda" in c for c in evaluations)
@@ -92,22 +124,44 @@ def test_the_entity_state_pipeline_renders_nothing_and_reports_worlddp_and_dp(tm
     result = run_script("recipes/pipeline.py", "experiment=state-micro", f"hydra.run.dir={root}", timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     stages = [line.split(": running")[0].split("] ")[1] for line in result.stdout.splitlines() if ": running" in line]
-    assert stages == ["collect", "encode", "dynamics", "contact", "policy", "evaluate_wm", "suite-cube-single-trajectory",
-                      "eval-cube-single-trajectory-worlddp-pf", "eval-cube-single-trajectory-dp"]
-    assert not (root / "data" / "renditions").exists() and [p.name[:9] for p in (root / "data" / "slots").iterdir()] == ["entities-"]
+    assert stages == [
+        "collect",
+        "encode",
+        "dynamics",
+        "contact",
+        "policy",
+        "evaluate_wm",
+        "suite-cube-single-trajectory",
+        "eval-cube-single-trajectory-worlddp-pf",
+        "eval-cube-single-trajectory-dp",
+    ]
+    assert not (root / "data" / "renditions").exists() and [
+        p.name[:9] for p in (root / "data" / "slots").iterdir()
+    ] == ["entities-"]
     metrics = json.loads((root / "eval-cube-single-trajectory-worlddp-pf" / "metrics.json").read_text())
-    assert metrics["object_states"] and metrics["plans"] >= 1 and not list((root / "eval-cube-single-trajectory-worlddp-pf").glob("*.gif"))
+    assert (
+        metrics["object_states"]
+        and metrics["plans"] >= 1
+        and not list((root / "eval-cube-single-trajectory-worlddp-pf").glob("*.gif"))
+    )
     assert (root / "evaluate_wm" / "rollout.png").exists() and "| WorldDP |" in (root / "report.md").read_text()
 
 
-@pytest.mark.parametrize("experiment", ["state-cube-single", "state-cube-triple", "state-scene-direct", "state-scene-composite"])
+@pytest.mark.parametrize(
+    "experiment", ["state-cube-single", "state-cube-triple", "state-scene-direct", "state-scene-composite"]
+)
 def test_the_state_experiments_pass_their_dry_run_with_ten_times_the_tiny_frames(experiment):
     from worlddp.pipeline.dry_run import composed, dry_run
     from worlddp.pipeline.stages import override_value
 
     exp = composed("pipeline", [f"experiment={experiment}"], resolve=False).experiment
     tiny = composed("pipeline", ["experiment=tiny"], resolve=False).experiment
-    frames = lambda e: int(override_value(list(e.collect), "episodes", "0")) * int(override_value(list(e.collect), "episode_len", "200"))  # noqa: E731
+
+    def frames(e):
+        return int(override_value(list(e.collect), "episodes", "0")) * int(
+            override_value(list(e.collect), "episode_len", "200")
+        )
+
     assert frames(exp) >= 10 * frames(tiny)
     rows = dry_run(exp, log=lambda line: None)
     assert not any(r["stage"] == "oce" for r in rows) and any(r["stage"] == "dynamics" for r in rows)

@@ -56,7 +56,9 @@ def _start(env, batch: tuple[int, ...]) -> TensorDict:
 
 
 @pytest.mark.parametrize("name", list(PLANNERS))
-@pytest.mark.parametrize("make_env", [mock_env, lambda: QuadraticModelEnv(torch.tensor([3.0, -2.0]))], ids=["torchrl-mock", "quadratic"])
+@pytest.mark.parametrize(
+    "make_env", [mock_env, lambda: QuadraticModelEnv(torch.tensor([3.0, -2.0]))], ids=["torchrl-mock", "quadratic"]
+)
 @pytest.mark.parametrize("batch", [(), (4,)], ids=["batch()", "batch(4)"])
 def test_every_planner_plans_on_any_model_env(name, make_env, batch):
     env = make_env()
@@ -73,7 +75,9 @@ def test_every_planner_plans_on_any_model_env(name, make_env, batch):
     assert torch.isfinite(action).all() and torch.equal(action, again["action"]), "deterministic under a seed"
     if name != "torchrl-cem":
         assert first[PLAN].shape == (*batch, BUDGET["planning_horizon"], *env.action_spec.shape)
-        assert SUBGOALS not in first.keys() and PLAN_COST not in first.keys(), "subgoals and cost only where the env has them"
+        assert SUBGOALS not in first.keys() and PLAN_COST not in first.keys(), (
+            "subgoals and cost only where the env has them"
+        )
 
 
 def test_on_the_quadratic_problem_pf_and_mppi_at_their_defaults_are_near_cem():
@@ -87,4 +91,6 @@ def test_on_the_quadratic_problem_pf_and_mppi_at_their_defaults_are_near_cem():
             runs.append(env.final_cost(planner, torch.zeros(2), mpc_steps=10))
         costs[name] = sum(runs) / len(runs)
     assert costs["cem"] < 0.5, "CEM itself solves the problem"
-    assert costs["pf"] <= 2 * costs["cem"] + 1e-3 and costs["mppi"] <= 2 * costs["cem"] + 1e-3, costs  # loose: the README has the figures
+    assert costs["pf"] <= 2 * costs["cem"] + 1e-3 and costs["mppi"] <= 2 * costs["cem"] + 1e-3, (
+        costs
+    )  # loose: the README has the figures

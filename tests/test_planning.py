@@ -82,7 +82,9 @@ def test_the_particle_filter_with_the_papers_constant_sigma_keeps_both_optima_of
     start = toy_start(torch.tensor([1.0]))
     start.set("init_means", torch.linspace(-2, 2, 10).reshape(10, 1, 1))  # seeds spread over the space
     torch.manual_seed(0)
-    out = ParticleFilterPlanner(env, planning_horizon=1, optim_steps=8, num_candidates=200, top_k=10, sigma=0.2, anneal=1.0)(start)
+    out = ParticleFilterPlanner(
+        env, planning_horizon=1, optim_steps=8, num_candidates=200, top_k=10, sigma=0.2, anneal=1.0
+    )(start)
     particles = out[PARTICLES].flatten()
     assert (particles.abs() - 1).abs().max() < 0.1, particles
     assert (particles > 0).any() and (particles < 0).any(), f"one mode was lost: {particles}"
@@ -107,7 +109,11 @@ def test_cem_and_mppi_take_the_same_steps_as_torchrls_planners():
         torch.manual_seed(5)
         expected = TorchRLMPPI(env, ReturnAsAdvantage(), 2.0, 3, 4, 32, 5)(start.clone())["action"]
         torch.manual_seed(5)
-        assert torch.allclose(MPPIPlanner(env, 3, 4, 32, 5, temperature=2.0, standardize=False)(start.clone())["action"], expected, atol=1e-5)
+        assert torch.allclose(
+            MPPIPlanner(env, 3, 4, 32, 5, temperature=2.0, standardize=False)(start.clone())["action"],
+            expected,
+            atol=1e-5,
+        )
 
 
 @pytest.mark.parametrize("name", ["pf", "cem", "mppi"])
@@ -168,8 +174,12 @@ def test_target_selection():
     assert ref.tolist() == [[0, 1], [1, 0]] and mask.tolist() == [[0, 0, 0, 1], [0, 0, 1, 0]]
     mask, ref = select_targets(start, goal, [0, 1])
     assert mask.tolist() == [[0, 0, 1, 1], [0, 0, 1, 1]], "the cost looks at every object of the list"
-    assert ref.tolist() == [[0, 1], [1, 0]], "the contact reference is one-hot: the listed object farthest from its goal"
-    assert select_targets(start, goal, "most_changed", scored=[0])[1].tolist() == [[1, 0], [1, 0]], "only scored objects"
+    assert ref.tolist() == [[0, 1], [1, 0]], (
+        "the contact reference is one-hot: the listed object farthest from its goal"
+    )
+    assert select_targets(start, goal, "most_changed", scored=[0])[1].tolist() == [[1, 0], [1, 0]], (
+        "only scored objects"
+    )
     with pytest.raises(ValueError, match="object indices in 0..1"):
         select_targets(start, goal, 2)
     with pytest.raises(ValueError, match="'all', 'most_changed'"):
@@ -216,7 +226,9 @@ def test_play_seeds_are_real_sequences_and_keypoint_seeds_take_real_yaw_and_grip
     reference = torch.rand(5, 30, 5) * 0.4
     chunks = KeypointSeeds(encoder, num_seeds=4, horizon=3, gap=30, reference=reference).raw_chunks(ee)
     legs = chunks[..., 3:].reshape(-1, 30, 2)  # every leg's yaw and gripper columns
-    assert (legs[:, None] == reference[None, :, :, 3:]).all(-1).all(-1).any(-1).all(), "each leg's are those of a real chunk"
+    assert (legs[:, None] == reference[None, :, :, 3:]).all(-1).all(-1).any(-1).all(), (
+        "each leg's are those of a real chunk"
+    )
 
 
 def test_planner_config_checks_and_seed_shape_errors():
@@ -235,8 +247,17 @@ def test_plan_recipe_swaps_the_planner_by_config(tiny_runs, tmp_path):
     from .conftest import run_script
 
     result = run_script(  # one Hydra multirun over the three planners
-        "recipes/plan.py", "-m", f"dynamics_run={tiny_runs.dynamics}", f"contact_run={tiny_runs.contact}", "planner=pf,cem,mppi",
-        "planner.num_candidates=16", "planner.optim_steps=2", "planner.gap=2", "offset=6", f"hydra.sweep.dir={tmp_path}", "hydra.sweep.subdir=${planner.name}",
+        "recipes/plan.py",
+        "-m",
+        f"dynamics_run={tiny_runs.dynamics}",
+        f"contact_run={tiny_runs.contact}",
+        "planner=pf,cem,mppi",
+        "planner.num_candidates=16",
+        "planner.optim_steps=2",
+        "planner.gap=2",
+        "offset=6",
+        f"hydra.sweep.dir={tmp_path}",
+        "hydra.sweep.subdir=${planner.name}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
     for name in ("pf", "cem", "mppi"):
@@ -246,5 +267,7 @@ def test_plan_recipe_swaps_the_planner_by_config(tiny_runs, tmp_path):
         distance = metrics["plan_latent_distance_ratio"]
         assert 0 <= distance < float("inf"), "how far the plan's latents lie from real play chunks' latents"
         assert (tmp_path / name / "plan.png").stat().st_size > 1000
-    wrong = run_script("recipes/plan.py", f"dynamics_run={tiny_runs.dynamics}", "task=cube-triple", f"hydra.run.dir={tmp_path / 'x'}")
+    wrong = run_script(
+        "recipes/plan.py", f"dynamics_run={tiny_runs.dynamics}", "task=cube-triple", f"hydra.run.dir={tmp_path / 'x'}"
+    )
     assert wrong.returncode != 0 and "pass task=cube-single" in wrong.stderr

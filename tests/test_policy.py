@@ -20,7 +20,9 @@ from .conftest import run_script
 
 
 def tiny_policy(num_slots=3, slot_dim=8, horizon=8) -> DiffusionPolicy:
-    return DiffusionPolicy(DiffusionPolicyConfig(num_slots=num_slots, slot_dim=slot_dim, horizon=horizon, hidden=32, depth=2, heads=4))
+    return DiffusionPolicy(
+        DiffusionPolicyConfig(num_slots=num_slots, slot_dim=slot_dim, horizon=horizon, hidden=32, depth=2, heads=4)
+    )
 
 
 @pytest.mark.parametrize("num_slots, slot_dim", [(3, 64), (5, 128), (7, 1024)])
@@ -64,7 +66,9 @@ def test_normaliser_round_trips_and_maps_the_training_range_to_minus_one_one():
     contexts = torch.randn(100, 4) * 3 + 1
     norm.fit(actions, contexts)
     scaled = norm.actions(actions)
-    assert torch.allclose(scaled[:, :4].amin(0), -torch.ones(4)) and torch.allclose(scaled[:, :4].amax(0), torch.ones(4))
+    assert torch.allclose(scaled[:, :4].amin(0), -torch.ones(4)) and torch.allclose(
+        scaled[:, :4].amax(0), torch.ones(4)
+    )
     assert torch.allclose(norm.unactions(scaled), actions, atol=1e-6)
     assert torch.allclose(norm.context(contexts).mean(0), torch.zeros(4), atol=1e-5)
 
@@ -83,7 +87,9 @@ def test_a_checkpoint_reloads_to_identical_samples_for_the_same_seed(tmp_path):
     first = policy.eval().sample(context, generator=torch.Generator().manual_seed(3))
     again = reloaded.eval().sample(context, generator=torch.Generator().manual_seed(3))
     assert torch.equal(first, again)
-    assert not torch.equal(first, policy.train().sample(context, generator=torch.Generator().manual_seed(3))), "eval samples with the EMA"
+    assert not torch.equal(first, policy.train().sample(context, generator=torch.Generator().manual_seed(3))), (
+        "eval samples with the EMA"
+    )
 
 
 def test_executor_plays_chunks_under_rollout_and_a_collector(tiny_runs):
@@ -118,9 +124,16 @@ def test_executor_plays_chunks_under_rollout_and_a_collector(tiny_runs):
 
 def test_policy_training_reports_chunk_errors_and_the_dp_recipe_evaluates(tiny_runs, tmp_path):
     metrics = json.loads((tiny_runs.policy / "metrics.json").read_text())
-    assert metrics["horizon"] == 8 and {"chunk_mse", "zero_mse", "mean_mse", "ratio_to_zero", "ratio_to_mean"} <= set(metrics)
+    assert metrics["horizon"] == 8 and {"chunk_mse", "zero_mse", "mean_mse", "ratio_to_zero", "ratio_to_mean"} <= set(
+        metrics
+    )
     result = run_script(
-        "recipes/evaluate.py", "method=dp", f"policy_run={tiny_runs.policy}", "suite=layout", "episodes=2", "budget=5",
+        "recipes/evaluate.py",
+        "method=dp",
+        f"policy_run={tiny_runs.policy}",
+        "suite=layout",
+        "episodes=2",
+        "budget=5",
         f"hydra.run.dir={tmp_path / 'eval'}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
@@ -148,11 +161,22 @@ def test_imagined_goals_are_the_world_models_predictions_from_the_real_chunk(tin
     imagined = ImaginedGoals(model, fraction=1.0)(pairs.clone())["goal"][SLOTS]
     with torch.no_grad():
         latents = model.encoder(pairs[dk.ACTION_CHUNK], pairs[dk.GOAL_OFFSET])
-        expected = model.dynamics.rollout(pairs[SLOTS][:, None], latents[:, None], pairs[dk.GOAL_OFFSET][:, None].float())[:, 0]
+        expected = model.dynamics.rollout(
+            pairs[SLOTS][:, None], latents[:, None], pairs[dk.GOAL_OFFSET][:, None].float()
+        )[:, 0]
     assert torch.allclose(imagined, expected) and not torch.allclose(imagined, real)
     result = run_script(
-        "recipes/train.py", "stage=policy", f"data={tiny_runs.data}", f"slots={tiny_runs.slots}", "batch_size=4", "train.steps=2",
-        "train.eval_every=2", "policy.horizon=8", "policy.hidden=32", "policy.depth=1", f"policy.imagined_goals={tiny_runs.dynamics}",
+        "recipes/train.py",
+        "stage=policy",
+        f"data={tiny_runs.data}",
+        f"slots={tiny_runs.slots}",
+        "batch_size=4",
+        "train.steps=2",
+        "train.eval_every=2",
+        "policy.horizon=8",
+        "policy.hidden=32",
+        "policy.depth=1",
+        f"policy.imagined_goals={tiny_runs.dynamics}",
         f"hydra.run.dir={tmp_path / 'dp'}",
     )
     assert result.returncode == 0, result.stderr[-2000:]

@@ -17,7 +17,10 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_recipe(name: str, *overrides: str) -> subprocess.CompletedProcess:
     result = subprocess.run(
         [sys.executable, str(ROOT / "recipes" / f"{name}.py"), *overrides],
-        capture_output=True, text=True, timeout=300, cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
     )
     assert result.returncode == 0, result.stderr[-3000:]
     return result
@@ -33,7 +36,10 @@ def test_show_task_writes_a_picture_of_start_goal_and_masks(tmp_path):
 def test_show_task_names_an_unknown_task(tmp_path):
     result = subprocess.run(
         [sys.executable, str(ROOT / "recipes" / "show_task.py"), "task=cube-quad", f"hydra.run.dir={tmp_path}"],
-        capture_output=True, text=True, timeout=300, cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
     )
     assert result.returncode != 0
     assert "unknown task= 'cube-quad'; known tasks: cube-single" in result.stderr
@@ -41,7 +47,15 @@ def test_show_task_names_an_unknown_task(tmp_path):
 
 def test_make_suite_writes_the_seeded_suite(tmp_path):
     out = tmp_path / "triple.json"
-    run_recipe("make_suite", "task=cube-triple", "suite=layout", "episodes=3", "seed=1000", f"out={out}", f"hydra.run.dir={tmp_path}")
+    run_recipe(
+        "make_suite",
+        "task=cube-triple",
+        "suite=layout",
+        "episodes=3",
+        "seed=1000",
+        f"out={out}",
+        f"hydra.run.dir={tmp_path}",
+    )
     written = load_suite(out, task="cube-triple")
     expected = generate_suite("cube-triple", 3, seed=1000)
     assert np.array_equal(written.episodes[2].goal.qpos, expected.episodes[2].goal.qpos)

@@ -19,7 +19,13 @@ def cubes(*offsets_m: float) -> tuple[ObjectState, ObjectState]:
 
 @pytest.mark.parametrize(
     "offset, paper, ogbench",
-    [(0.0, True, True), (0.04 - EPS, True, True), (0.04 + EPS, True, False), (0.12 - EPS, True, False), (0.12 + EPS, False, False)],
+    [
+        (0.0, True, True),
+        (0.04 - EPS, True, True),
+        (0.04 + EPS, True, False),
+        (0.12 - EPS, True, False),
+        (0.12 + EPS, False, False),
+    ],
 )
 def test_cube_single_thresholds(offset, paper, ogbench):
     result = cube_success(*cubes(offset))
@@ -42,7 +48,10 @@ def test_cube_triple_needs_every_cube_and_counts_the_placed_ones():
 
 def scene(buttons=(1, 0), drawer=-0.16, window=0.2, cube_dx=0.0) -> ObjectState:
     return ObjectState(
-        cube_pos=np.array([[0.4 + cube_dx, 0.0, 0.02]]), button_states=np.array(buttons), drawer_pos=drawer, window_pos=window
+        cube_pos=np.array([[0.4 + cube_dx, 0.0, 0.02]]),
+        button_states=np.array(buttons),
+        drawer_pos=drawer,
+        window_pos=window,
     )
 
 

@@ -96,8 +96,19 @@ def test_manifest_round_trip_and_env_resets_in_order(tmp_path):
         assert np.allclose(td[keys.QPOS].numpy(), episode.start.qpos, atol=1e-5)
     assert seen == [0, 1, 2, 0]
     env.close()
-    env = make_env("cube-single", image_size=TEST_IMAGE_SIZE, look="fast", episodes=path, render_masks=False, seed=3, suite_start=1, suite_stride=2)
-    assert [env.reset()[keys.EPISODE_INDEX].item() for _ in range(3)] == [1, 0, 2], "a seeded env starts at its first episode"
+    env = make_env(
+        "cube-single",
+        image_size=TEST_IMAGE_SIZE,
+        look="fast",
+        episodes=path,
+        render_masks=False,
+        seed=3,
+        suite_start=1,
+        suite_stride=2,
+    )
+    assert [env.reset()[keys.EPISODE_INDEX].item() for _ in range(3)] == [1, 0, 2], (
+        "a seeded env starts at its first episode"
+    )
     env.close()
 
 
@@ -125,9 +136,15 @@ def test_manifest_of_another_task_is_refused(tmp_path):
     [
         ("{not json", "is not valid JSON"),
         ('{"episodes": []}', "is not a worlddp episode manifest"),
-        ('{"format": "worlddp-episodes", "version": 1, "task": "cube-quad", "episodes": []}', "unknown task in manifest"),
+        (
+            '{"format": "worlddp-episodes", "version": 1, "task": "cube-quad", "episodes": []}',
+            "unknown task in manifest",
+        ),
         ('{"format": "worlddp-episodes", "version": 1, "task": "cube-single", "episodes": []}', "has no episodes"),
-        ('{"format": "worlddp-episodes", "version": 1, "task": "cube-single", "episodes": [{"start": {}}]}', "episode 0 of manifest .* is malformed"),
+        (
+            '{"format": "worlddp-episodes", "version": 1, "task": "cube-single", "episodes": [{"start": {}}]}',
+            "episode 0 of manifest .* is malformed",
+        ),
     ],
 )
 def test_malformed_manifests_name_the_file_and_the_problem(tmp_path, content, message):

@@ -36,14 +36,20 @@ def _object_states(task: str, suite):
 
 def test_cube_single_trajectory_suite_is_held_out_unsolved_and_saved_with_its_provenance(tmp_path):
     suite = trajectory_suite("cube-single", 3, offset=20)
-    assert suite.kind == "trajectory" and suite.provenance["play_seed"] == TRAJECTORY_PLAY_SEED and suite.provenance["offset"] == 20
+    assert (
+        suite.kind == "trajectory"
+        and suite.provenance["play_seed"] == TRAJECTORY_PLAY_SEED
+        and suite.provenance["offset"] == 20
+    )
     spec = get_task("cube-single")
     for start, goal in _object_states("cube-single", suite):
         assert not spec.success(start, goal).success, "a start that already satisfies its goal is rejected"
     steps = [e["start_step"] for e in suite.provenance["episodes"]]
     assert all(0 <= t <= 20 for t in steps)
     again = load_suite(suite.save(tmp_path / "suite.json"), task="cube-single")
-    assert again.provenance == suite.provenance and np.array_equal(again.episodes[1].goal.qpos, suite.episodes[1].goal.qpos)
+    assert again.provenance == suite.provenance and np.array_equal(
+        again.episodes[1].goal.qpos, suite.episodes[1].goal.qpos
+    )
     with pytest.raises(ManifestError, match="collected with seed 10007"):
         check_held_out(suite, {"seed": TRAJECTORY_PLAY_SEED, "oracle": "plan"}, "data/x")
     check_held_out(suite, {"seed": 0, "oracle": "plan"}, "data/x")  # the default training seed is another
@@ -66,8 +72,12 @@ def test_pair_categories_of_the_scene_tasks():
     assert pair_category(direct, _scene([0, 0]), _scene([1, 0])) == (True, "button")
     assert pair_category(direct, _scene([1, 0]), _scene([1, 0], drawer=-0.16)) == (True, "drawer")
     assert pair_category(direct, _scene([0, 0]), _scene([1, 0], drawer=-0.16))[0] is False, "two objects changed"
-    assert pair_category(direct, _scene([0, 0]), _scene([0, 0], drawer=-0.01))[0] is False, "within tolerance: already solved"
-    assert pair_category(composite, _scene([0, 1]), _scene([1, 1], drawer=-0.16)) == (True, "drawer"), "locked drawer moved"
+    assert pair_category(direct, _scene([0, 0]), _scene([0, 0], drawer=-0.01))[0] is False, (
+        "within tolerance: already solved"
+    )
+    assert pair_category(composite, _scene([0, 1]), _scene([1, 1], drawer=-0.16)) == (True, "drawer"), (
+        "locked drawer moved"
+    )
     assert pair_category(composite, _scene([1, 1]), _scene([1, 1], drawer=-0.16))[0] is False, "the drawer was unlocked"
 
 
@@ -84,6 +94,8 @@ def test_a_planner_outside_the_world_models_training_windows_is_refused_naming_b
 def test_the_pipeline_dry_run_refuses_a_planner_the_world_model_cannot_imagine():
     from worlddp.pipeline.dry_run import composed, dry_run
 
-    exp = composed("pipeline", ["experiment=paper-cube-single", 'experiment.evaluate=["planner.gap=50"]'], resolve=False).experiment
+    exp = composed(
+        "pipeline", ["experiment=paper-cube-single", 'experiment.evaluate=["planner.gap=50"]'], resolve=False
+    ).experiment
     with pytest.raises(ValueError, match=r"3 x 50 = 150 env steps.*dynamics.window of at least 151"):
         dry_run(exp, log=lambda line: None)

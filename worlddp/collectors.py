@@ -61,7 +61,9 @@ def make_collector(
         raise ValueError(f"backend={backend!r} is not one of {', '.join(BACKENDS)}")
     workers = len(env_fns)
     env_fns = [OneThread(fn) for fn in env_fns]
-    devices = dict(policy_device=policy_device, env_device="cpu", storing_device="cpu") if policy_device is not None else {}
+    devices = (
+        dict(policy_device=policy_device, env_device="cpu", storing_device="cpu") if policy_device is not None else {}
+    )
     frames = dict(frames_per_batch=frames_per_worker * workers, total_frames=frames_per_worker * workers * rounds)
     chosen = dict(policy_factory=policy_factory) if policy_factory is not None else dict(policy=policy)
     options = dict(options or {})
@@ -70,13 +72,17 @@ def make_collector(
 
         if workers == 1:
             return Collector(env_fns[0], **chosen, **frames, **devices, **collector_kwargs, **options)
-        return MultiSyncCollector(env_fns, **chosen, **frames, **devices, num_sub_threads=1, **collector_kwargs, **options)
+        return MultiSyncCollector(
+            env_fns, **chosen, **frames, **devices, num_sub_threads=1, **collector_kwargs, **options
+        )
     if backend == "distributed":
         from torchrl.collectors.distributed import DistributedCollector
 
         options = {"launcher": "mp", "tcp_port": _free_port()} | options
         return _ClosingProcessGroup(
-            DistributedCollector(env_fns, **chosen, **frames, **devices, sync=True, collector_kwargs=collector_kwargs, **options)
+            DistributedCollector(
+                env_fns, **chosen, **frames, **devices, sync=True, collector_kwargs=collector_kwargs, **options
+            )
         )
     try:
         import ray  # noqa: F401

@@ -57,7 +57,9 @@ def task_sheet(
     return sheet
 
 
-def frame_grid(pixels: np.ndarray, labels: np.ndarray, captions: list[str], columns: int = 8, scale: int = 1) -> Image.Image:
+def frame_grid(
+    pixels: np.ndarray, labels: np.ndarray, captions: list[str], columns: int = 8, scale: int = 1
+) -> Image.Image:
     """Frames (N, 3, H, W) above their entity masks (N, H, W), ``columns`` pairs per row."""
     count, size = len(pixels), pixels.shape[-1] * scale
     rows = (count + columns - 1) // columns
@@ -91,7 +93,9 @@ def bar_chart(title: str, names: list[str], values: list[float], width: int = 48
     return sheet
 
 
-def mask_comparison(pixels: np.ndarray, predicted: np.ndarray, truth: np.ndarray, entities: tuple[str, ...], scale: int = 3) -> Image.Image:
+def mask_comparison(
+    pixels: np.ndarray, predicted: np.ndarray, truth: np.ndarray, entities: tuple[str, ...], scale: int = 3
+) -> Image.Image:
     """Rows of (image | predicted masks | ground truth) for (N, 3, H, W) frames and (N, h, w) label maps
     at patch resolution (upsampled to the image)."""
     count, size = len(pixels), pixels.shape[-1] * scale
@@ -105,7 +109,9 @@ def mask_comparison(pixels: np.ndarray, predicted: np.ndarray, truth: np.ndarray
         rgb = pixels[i].transpose(1, 2, 0)
         panels = [rgb]
         for labels in (predicted[i], truth[i]):
-            full = np.kron(labels, np.ones((rgb.shape[0] // labels.shape[0], rgb.shape[1] // labels.shape[1]), dtype=labels.dtype))
+            full = np.kron(
+                labels, np.ones((rgb.shape[0] // labels.shape[0], rgb.shape[1] // labels.shape[1]), dtype=labels.dtype)
+            )
             panels.append(overlay_labels(rgb, full, alpha=0.7))
         for j, panel in enumerate(panels):
             sheet.paste(Image.fromarray(panel).resize((size, size), Image.NEAREST), (pad + j * (size + pad), y))
@@ -128,14 +134,21 @@ def rollout_sheet(pixels: np.ndarray, predicted: np.ndarray, scale: int = 3) -> 
         for t in range(steps):
             rgb = pixels[r, t].transpose(1, 2, 0)
             labels = predicted[r, t]
-            full = np.kron(labels, np.ones((rgb.shape[0] // labels.shape[0], rgb.shape[1] // labels.shape[1]), dtype=labels.dtype))
+            full = np.kron(
+                labels, np.ones((rgb.shape[0] // labels.shape[0], rgb.shape[1] // labels.shape[1]), dtype=labels.dtype)
+            )
             x = pad + t * (size + pad)
             sheet.paste(Image.fromarray(rgb).resize((size, size), Image.NEAREST), (x, y))
-            sheet.paste(Image.fromarray(overlay_labels(rgb, full, alpha=0.7)).resize((size, size), Image.NEAREST), (x, y + size + pad))
+            sheet.paste(
+                Image.fromarray(overlay_labels(rgb, full, alpha=0.7)).resize((size, size), Image.NEAREST),
+                (x, y + size + pad),
+            )
     return sheet
 
 
-def plan_sheet(start: np.ndarray, goal: np.ndarray, labels: np.ndarray, captions: list[str], scale: int = 3) -> Image.Image:
+def plan_sheet(
+    start: np.ndarray, goal: np.ndarray, labels: np.ndarray, captions: list[str], scale: int = 3
+) -> Image.Image:
     """A plan at a glance: the start and goal images (3, H, W) above the entity maps (K, h, w) decoded from
     the start slots, each subgoal and the goal slots (K = T + 2 columns, captioned)."""
     size, pad, text_h = start.shape[-1] * scale, 4, 14
@@ -145,10 +158,15 @@ def plan_sheet(start: np.ndarray, goal: np.ndarray, labels: np.ndarray, captions
     for k, caption in enumerate(captions):
         draw.text((pad + k * (size + pad), 1), caption, fill="black")
     for k, image in ((0, start), (columns - 1, goal)):
-        sheet.paste(Image.fromarray(image.transpose(1, 2, 0)).resize((size, size), Image.NEAREST), (pad + k * (size + pad), text_h))
+        sheet.paste(
+            Image.fromarray(image.transpose(1, 2, 0)).resize((size, size), Image.NEAREST),
+            (pad + k * (size + pad), text_h),
+        )
     for k in range(columns):
         colours = ENTITY_PALETTE[labels[k]].astype(np.uint8)
-        sheet.paste(Image.fromarray(colours).resize((size, size), Image.NEAREST), (pad + k * (size + pad), text_h + size + pad))
+        sheet.paste(
+            Image.fromarray(colours).resize((size, size), Image.NEAREST), (pad + k * (size + pad), text_h + size + pad)
+        )
     return sheet
 
 
@@ -174,7 +192,9 @@ def save_episode_video(episode, path, decode_subgoal=None, scale: int = 2, every
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=80, loop=0)
 
 
-def line_chart(title: str, series: dict[str, tuple[list[float], list[float]]], width: int = 420, height: int = 240) -> Image.Image:
+def line_chart(
+    title: str, series: dict[str, tuple[list[float], list[float]]], width: int = 420, height: int = 240
+) -> Image.Image:
     """Learning curves: ``{name: (steps, values)}`` on shared axes, one colour per series, min/max labelled."""
     pad, label_h = 36, 14
     sheet = Image.new("RGB", (width, height + label_h * (len(series) + 1)), "white")
@@ -191,7 +211,10 @@ def line_chart(title: str, series: dict[str, tuple[list[float], list[float]]], w
     draw.text((2, box[1]), f"{y1:.3g}", fill="black")
     draw.text((2, box[3] - 10), f"{y0:.3g}", fill="black")
     draw.text((box[2] - 40, box[3] + 2), f"{x1:.0f}", fill="black")
-    scale = lambda x, y: (box[0] + (x - x0) / (x1 - x0) * (box[2] - box[0]), box[3] - (y - y0) / (y1 - y0) * (box[3] - box[1]))  # noqa: E731
+    scale = lambda x, y: (  # noqa: E731
+        box[0] + (x - x0) / (x1 - x0) * (box[2] - box[0]),
+        box[3] - (y - y0) / (y1 - y0) * (box[3] - box[1]),
+    )  # noqa: E731
     for k, (name, (xs, ys)) in enumerate(series.items()):
         colour = tuple(int(c) for c in ENTITY_PALETTE[(k + 2) % len(ENTITY_PALETTE)])
         line = [scale(x, y) for x, y in zip(xs, ys)]

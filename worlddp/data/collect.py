@@ -56,7 +56,9 @@ class CollectionConfig:
         if self.oracle not in ORACLE_KINDS:
             raise ValueError(f"oracle={self.oracle!r} is not one of {ORACLE_KINDS}")
         if not (math.isfinite(self.noise) and self.noise >= 0):
-            raise ValueError(f"noise={self.noise} must be a finite number >= 0 (the oracles' noise level; OGBench uses 0.1)")
+            raise ValueError(
+                f"noise={self.noise} must be a finite number >= 0 (the oracles' noise level; OGBench uses 0.1)"
+            )
 
 
 def scene_episode_is_healthy(cube_pos: torch.Tensor) -> bool:
@@ -157,14 +159,21 @@ def _make_collector(config: CollectionConfig, lists: list[list[int]], backend: s
 
 
 def collect(
-    root: str | Path, config: CollectionConfig, workers: int = 1, progress: bool = True, backend: str = "process", options: dict | None = None
+    root: str | Path,
+    config: CollectionConfig,
+    workers: int = 1,
+    progress: bool = True,
+    backend: str = "process",
+    options: dict | None = None,
 ) -> dict:
     """Collect (or finish collecting) the play dataset of ``config`` into ``root`` with ``workers`` workers
     of a ``worlddp.collectors`` backend (``options``: the backend's own); returns the card."""
     if workers < 1:
         raise ValueError(f"workers={workers} must be at least 1")
     writer = PlayWriter(root, config)
-    bar = tqdm(total=config.episodes, initial=writer.done, desc=f"collect {config.task}", unit="ep", disable=not progress)
+    bar = tqdm(
+        total=config.episodes, initial=writer.done, desc=f"collect {config.task}", unit="ep", disable=not progress
+    )
     while ids := writer.pending():
         lists = _worker_lists(ids, min(workers, len(ids)))
         collector = _make_collector(config, lists, backend, options)
@@ -177,4 +186,3 @@ def collect(
             collector.shutdown()
     bar.close()
     return writer.card
-

@@ -107,7 +107,9 @@ class PlayData:
         self.storage.loads(self.root / STATES)  # zero-copy memory maps
         self._columns = TensorDict.load_memmap(self.root / STATES)
         self.rendition = None if rendition is None else self._open_rendition(rendition)
-        self.rendition_name = None if rendition is None else (rendition if isinstance(rendition, str) else rendition_name(*rendition))
+        self.rendition_name = (
+            None if rendition is None else (rendition if isinstance(rendition, str) else rendition_name(*rendition))
+        )
         self._joined = [] if self.rendition is None else [self.rendition]
 
     def join(self, columns: TensorDictBase) -> None:
@@ -118,7 +120,9 @@ class PlayData:
         name = rendition if isinstance(rendition, str) else rendition_name(*rendition)
         directory = self.root / RENDITIONS / name
         if not (directory / RENDITION_CARD).is_file():
-            known = sorted(p.name for p in (self.root / RENDITIONS).glob("*")) if (self.root / RENDITIONS).exists() else []
+            known = (
+                sorted(p.name for p in (self.root / RENDITIONS).glob("*")) if (self.root / RENDITIONS).exists() else []
+            )
             raise FileNotFoundError(
                 f"{self.root} has no rendition {name!r} (it has {known or 'none'}); make it with "
                 f"`python recipes/render.py data={self.root} image_size=... look=...`"
@@ -180,8 +184,11 @@ class PlayData:
         """``batch_size`` windows of ``n_frames`` increasing frames within ``window`` steps (or every
         ``stride`` steps): (B, n) samples."""
         if stride is None and window > self.episode_len:
-            raise ValueError(f"dynamics window={window} steps is longer than the episodes of {self.root} ({self.episode_len} steps): "
-                             f"pass dynamics.window <= {self.episode_len} or collect longer episodes (episode_len=)")
+            raise ValueError(
+                f"dynamics window={window} steps is longer than the episodes of {self.root} ({self.episode_len} "
+                "steps): "
+                f"pass dynamics.window <= {self.episode_len} or collect longer episodes (episode_len=)"
+            )
         sampler = DynamicsWindowSampler(self.slots(split), self.episode_len, n_frames, window, stride)
         max_len = stride if stride is not None else min(window, self.episode_len) - 1
         chunks = _DynamicsChunks(self._columns.get(dk.ACTION), n_frames, max_len)
@@ -190,8 +197,11 @@ class PlayData:
     def policy_pairs(self, batch_size: int, split: str = "train", horizon: int = 40) -> ReplayBuffer:
         """``batch_size`` (current, goal within ``horizon`` steps) pairs with the action chunk: (B,) samples."""
         if horizon >= self.episode_len:
-            raise ValueError(f"policy horizon={horizon} needs episodes longer than {horizon} steps, but {self.root} has {self.episode_len}: "
-                             f"pass policy.horizon < {self.episode_len} or collect longer episodes (episode_len=)")
+            raise ValueError(
+                f"policy horizon={horizon} needs episodes longer than {horizon} steps, but {self.root} has "
+                f"{self.episode_len}: "
+                f"pass policy.horizon < {self.episode_len} or collect longer episodes (episode_len=)"
+            )
         sampler = PolicyPairSampler(self.slots(split), self.episode_len, horizon)
         return self._buffer(sampler, batch_size * 2, _PolicyChunks(self._columns.get(dk.ACTION), horizon))
 
@@ -199,7 +209,10 @@ class PlayData:
         """``count`` chunks (count, length, 5) of ``length`` consecutive stored actions inside one episode,
         drawn with ``seed`` (the planners' prior over latent actions and the seeds' yaw and gripper)."""
         if not 1 <= length < self.episode_len:
-            raise ValueError(f"chunks of {length} actions must be in 1..{self.episode_len - 1} (the episode length is {self.episode_len})")
+            raise ValueError(
+                f"chunks of {length} actions must be in 1..{self.episode_len - 1} (the episode length is "
+                f"{self.episode_len})"
+            )
         slots = self.slots(split)
         slots = slots if len(slots) else self.slots("all")
         generator = torch.Generator().manual_seed(seed)

@@ -47,8 +47,20 @@ def stored_features(data: PlayData, layout: EntityLayout, rows: torch.Tensor) ->
     frame = data.storage[rows]
     scene = {}
     if get_task(data.task).is_scene:
-        scene = {"button_states": frame[keys.BUTTON_STATES], "drawer_pos": frame[keys.DRAWER_POS], "window_pos": frame[keys.WINDOW_POS]}
-    return entity_features(layout, frame[keys.EE_POS], frame[keys.EE_YAW], frame[keys.EE_VEL], frame[keys.GRIPPER_STATE], frame[keys.QPOS], **scene)
+        scene = {
+            "button_states": frame[keys.BUTTON_STATES],
+            "drawer_pos": frame[keys.DRAWER_POS],
+            "window_pos": frame[keys.WINDOW_POS],
+        }
+    return entity_features(
+        layout,
+        frame[keys.EE_POS],
+        frame[keys.EE_YAW],
+        frame[keys.EE_VEL],
+        frame[keys.GRIPPER_STATE],
+        frame[keys.QPOS],
+        **scene,
+    )
 
 
 def normalisation(features: torch.Tensor, entities: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -60,7 +72,6 @@ def normalisation(features: torch.Tensor, entities: tuple[str, ...]) -> tuple[to
         for columns in _groups(entity):
             scale[e, columns] = var[e, columns].mean().sqrt()
     return mean, torch.where(scale < MIN_SCALE, torch.ones_like(scale), scale)
-
 
 
 def _layout(task: str) -> EntityLayout:
@@ -81,21 +92,38 @@ def encode_entity_states(root: str | Path, progress: bool = True) -> Path:
     root = Path(root)
     data = PlayData(root)
     if not data.card["counts"].get("complete"):
-        raise ValueError(f"{root} is not completely collected ({data.card['counts'].get('episodes')} of "
-                         f"{data.card['collection']['episodes']} episodes): finish recipes/collect.py first (it resumes)")
+        raise ValueError(
+            f"{root} is not completely collected ({data.card['counts'].get('episodes')} of "
+            f"{data.card['collection']['episodes']} episodes): finish recipes/collect.py first (it resumes)"
+        )
     layout = _layout(data.task)
     length = data.episode_len
     train_rows = (data.slots("train")[:, None] * length + torch.arange(length)).reshape(-1)
     sample = train_rows[torch.linspace(0, len(train_rows) - 1, min(STATS_ROWS, len(train_rows))).long()]
     mean, scale = normalisation(stored_features(data, layout, sample), layout.entities)
     dataset = dataset_identity(data.card)
-    identity = {"kind": ENTITIES, "dataset": dataset, "entities": list(layout.entities), "mean": mean.tolist(), "scale": scale.tolist()}
+    identity = {
+        "kind": ENTITIES,
+        "dataset": dataset,
+        "entities": list(layout.entities),
+        "mean": mean.tolist(),
+        "scale": scale.tolist(),
+    }
     digest = hashlib.sha256(json.dumps(dataset, sort_keys=True).encode()).hexdigest()[:12]
     directory = root / SLOT_DIR / f"{ENTITIES}-{digest}"
-    cache = DerivedColumns(directory, SLOT_CARD, identity, data.card["collection"]["episodes"], length,
-                           num_slots=len(layout.entities), slot_dim=ENTITY_WIDTH)
+    cache = DerivedColumns(
+        directory,
+        SLOT_CARD,
+        identity,
+        data.card["collection"]["episodes"],
+        length,
+        num_slots=len(layout.entities),
+        slot_dim=ENTITY_WIDTH,
+    )
     encoder = EntityStateEncoder(mean, scale)
-    for slot in tqdm(cache.pending(len(data.episode_ids)), desc=f"encode {directory.name}", unit="ep", disable=not progress):
+    for slot in tqdm(
+        cache.pending(len(data.episode_ids)), desc=f"encode {directory.name}", unit="ep", disable=not progress
+    ):
         rows = torch.arange(slot * length, (slot + 1) * length)
         cache.commit(slot, TensorDict({SLOTS: encoder(stored_features(data, layout, rows))}, batch_size=[length]))
     return directory
@@ -103,5 +131,3 @@ def encode_entity_states(root: str | Path, progress: bool = True) -> Path:
 
 def is_entity_cache(slot_card: dict) -> bool:
     return slot_card["source"].get("kind") == ENTITIES
-
-

@@ -48,7 +48,9 @@ def cache_name(identity: dict) -> str:
     return f"{identity['rendition']}-{identity['backbone']}{identity['patch_size']}-{identity['checksum']}"
 
 
-def cache_features(root: str | Path, rendition: str, backbone, batch_size: int = 200, progress: bool = True, device: str = "cpu") -> Path:
+def cache_features(
+    root: str | Path, rendition: str, backbone, batch_size: int = 200, progress: bool = True, device: str = "cpu"
+) -> Path:
     """Compute (or finish computing) the features of every stored frame, the backbone on ``device``;
     returns the cache directory."""
     root = Path(root)
@@ -58,7 +60,9 @@ def cache_features(root: str | Path, rendition: str, backbone, batch_size: int =
     length = data.episode_len
     cache = DerivedColumns(directory, FEATURE_CARD, identity, data.card["collection"]["episodes"], length)
     module = backbone.module.to(device)
-    for slot in tqdm(cache.pending(len(data.episode_ids)), desc=f"features {directory.name}", unit="ep", disable=not progress):
+    for slot in tqdm(
+        cache.pending(len(data.episode_ids)), desc=f"features {directory.name}", unit="ep", disable=not progress
+    ):
         pixels = data.rendition[keys.PIXELS][slot * length : (slot + 1) * length]
         with torch.no_grad():
             out = torch.cat([module(pixels[i : i + batch_size].to(device)).cpu() for i in range(0, length, batch_size)])

@@ -26,8 +26,9 @@ from worlddp.modules.state_encoders import pool_patches
 PATCHES = "patches"  # the ``kind`` of a patch-state cache's source
 
 
-
-def encode_patch_states(root: str | Path, rendition: str, backbone, pool: int, weights: str | None = None, progress: bool = True) -> Path:
+def encode_patch_states(
+    root: str | Path, rendition: str, backbone, pool: int, weights: str | None = None, progress: bool = True
+) -> Path:
     """Write the pooled patch features of every stored frame (from the feature cache of ``rendition`` and
     ``backbone``, loaded from ``weights``); returns the cache dir."""
     root = Path(root)
@@ -37,14 +38,24 @@ def encode_patch_states(root: str | Path, rendition: str, backbone, pool: int, w
     source = {"kind": PATCHES, "pool": pool, "weights": weights, **identity}
     grid = int(round(features[FEATURES].shape[1] ** 0.5))
     if grid % pool:
-        raise ValueError(f"pool={pool} does not divide the {grid} x {grid} patch grid of {rendition}: use a divisor of {grid}")
+        raise ValueError(
+            f"pool={pool} does not divide the {grid} x {grid} patch grid of {rendition}: use a divisor of {grid}"
+        )
     num_tokens = (grid // pool) ** 2
     directory = root / SLOT_DIR / f"{PATCHES}{pool}-{cache_name(identity)}"
     length = data.episode_len
     cache = DerivedColumns(
-        directory, SLOT_CARD, source, data.card["collection"]["episodes"], length, num_slots=num_tokens, slot_dim=backbone.feature_dim,
+        directory,
+        SLOT_CARD,
+        source,
+        data.card["collection"]["episodes"],
+        length,
+        num_slots=num_tokens,
+        slot_dim=backbone.feature_dim,
     )
-    for slot in tqdm(cache.pending(len(data.episode_ids)), desc=f"encode {directory.name}", unit="ep", disable=not progress):
+    for slot in tqdm(
+        cache.pending(len(data.episode_ids)), desc=f"encode {directory.name}", unit="ep", disable=not progress
+    ):
         rows = features[FEATURES][slot * length : (slot + 1) * length].float()
         cache.commit(slot, TensorDict({SLOTS: pool_patches(rows, pool)}, batch_size=[length]))
     return directory

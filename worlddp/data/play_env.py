@@ -126,7 +126,10 @@ class PlayEnv(EnvBase):
         state[dk.ORACLE_INFO] = Unbounded((sum(size for _, size in self._oracle_layout),), dtype=torch.float64)
         self.observation_spec = Composite(state)
         self.full_action_spec = Composite(
-            {dk.ACTION: Bounded(-1.0, 1.0, (5,), dtype=torch.float32), dk.RETARGET: Binary(n=1, shape=(1,), dtype=torch.bool)}
+            {
+                dk.ACTION: Bounded(-1.0, 1.0, (5,), dtype=torch.float32),
+                dk.RETARGET: Binary(n=1, shape=(1,), dtype=torch.bool),
+            }
         )
         self.reward_spec = Unbounded((1,), dtype=torch.float32)
         flag = Binary(n=1, shape=(1,), dtype=torch.bool)

@@ -38,7 +38,9 @@ def _make_oracles(kind: str, env, noise: float, is_scene: bool) -> dict:
         make = dict(cube=CubePlanOracle, button=ButtonPlanOracle, drawer=DrawerPlanOracle, window=WindowPlanOracle)
         oracles = {name: cls(env=env, noise=noise, noise_smoothing=0.5) for name, cls in make.items()}
     else:
-        make = dict(cube=CubeMarkovOracle, button=ButtonMarkovOracle, drawer=DrawerMarkovOracle, window=WindowMarkovOracle)
+        make = dict(
+            cube=CubeMarkovOracle, button=ButtonMarkovOracle, drawer=DrawerMarkovOracle, window=WindowMarkovOracle
+        )
         oracles = {name: cls(env=env, min_norm=MARKOV_MIN_NORM) for name, cls in make.items()}
         if is_scene:
             oracles["cube"] = CubeMarkovOracle(env=env, min_norm=MARKOV_MIN_NORM, max_step=100)

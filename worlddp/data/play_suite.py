@@ -27,12 +27,16 @@ def _state(columns: TensorDict, row: int) -> SimState:
     )
 
 
-def play_suite(root: str | Path, offset: int = 40, num_episodes: int = 50, split: str = "val", seed: int = 0) -> EpisodeSuite:
+def play_suite(
+    root: str | Path, offset: int = 40, num_episodes: int = 50, split: str = "val", seed: int = 0
+) -> EpisodeSuite:
     """``num_episodes`` (stored frame, stored frame ``offset`` steps later) pairs of ``split`` episodes whose
     start does not already satisfy the goal (paper criterion), drawn with ``seed``."""
     data = PlayData(root)
     if not 1 <= offset < data.episode_len:
-        raise ValueError(f"offset={offset} must be in 1..{data.episode_len - 1} (the episode length is {data.episode_len})")
+        raise ValueError(
+            f"offset={offset} must be in 1..{data.episode_len - 1} (the episode length is {data.episode_len})"
+        )
     slots = data.slots(split).numpy()
     if len(slots) == 0:
         raise ValueError(f"{root} has no {split} episodes (every tenth episode id is held out; collect at least 10)")
@@ -55,5 +59,9 @@ def play_suite(root: str | Path, offset: int = 40, num_episodes: int = 50, split
     finally:
         sim.close()
     if len(episodes) < num_episodes:
-        raise RuntimeError(f"only {len(episodes)} of {num_episodes} unsolved (frame, frame + {offset}) pairs found in {root}")
-    return EpisodeSuite(task=spec.name, seed=seed, episodes=episodes, provenance={"kind": "play", "data": str(root), "offset": offset})
+        raise RuntimeError(
+            f"only {len(episodes)} of {num_episodes} unsolved (frame, frame + {offset}) pairs found in {root}"
+        )
+    return EpisodeSuite(
+        task=spec.name, seed=seed, episodes=episodes, provenance={"kind": "play", "data": str(root), "offset": offset}
+    )

@@ -50,13 +50,17 @@ def _render_episode(job: tuple[int, np.ndarray, np.ndarray, np.ndarray | None]):
     pixels = np.empty((len(qpos), 3, sim.image_size, sim.image_size), dtype=np.uint8)
     labels = np.empty((len(qpos), sim.image_size, sim.image_size), dtype=np.uint8)
     for t in range(len(qpos)):
-        sim.set_state(SimState(qpos[t].astype(np.float64), qvel[t].astype(np.float64), None if buttons is None else buttons[t]))
+        sim.set_state(
+            SimState(qpos[t].astype(np.float64), qvel[t].astype(np.float64), None if buttons is None else buttons[t])
+        )
         pixels[t] = sim.render().transpose(2, 0, 1)
         labels[t] = sim.render_labels()
     return slot, pixels, labels
 
 
-def render(root: str | Path, image_size: int = 224, look: str = "faithful", workers: int = 1, progress: bool = True) -> dict:
+def render(
+    root: str | Path, image_size: int = 224, look: str = "faithful", workers: int = 1, progress: bool = True
+) -> dict:
     """Render every stored episode of the dataset at ``root`` not yet in the rendition; returns its card."""
     root = Path(root)
     card = load_card(root)
@@ -67,7 +71,13 @@ def render(root: str | Path, image_size: int = 224, look: str = "faithful", work
         raise ValueError(f"workers={workers} must be at least 1")
     name = rendition_name(image_size, look)
     directory = root / RENDITIONS / name
-    identity = {"task": card["task"], "collection": card["collection"], "created": card["created"], "image_size": image_size, "look": look}
+    identity = {
+        "task": card["task"],
+        "collection": card["collection"],
+        "created": card["created"],
+        "image_size": image_size,
+        "look": look,
+    }
     length = card["collection"]["episode_len"]
     rendition = DerivedColumns(directory, RENDITION_CARD, identity, card["collection"]["episodes"], length)
     stored = len(card["episode_ids"])
@@ -87,7 +97,9 @@ def render(root: str | Path, image_size: int = 224, look: str = "faithful", work
         _start_worker(card["task"], image_size, look)
         results = map(_render_episode, jobs())
     else:
-        pool = mp.get_context("spawn").Pool(workers, initializer=_start_worker, initargs=(card["task"], image_size, look))
+        pool = mp.get_context("spawn").Pool(
+            workers, initializer=_start_worker, initargs=(card["task"], image_size, look)
+        )
         results = pool.imap_unordered(_render_episode, jobs())
     try:
         for slot, pixels, labels in results:

@@ -61,14 +61,19 @@ class DynamicsWindowSampler(_EpisodeSampler):
     ``batch_size`` counts frames and must be a multiple of ``n_frames``; rows come window by window.
     """
 
-    def __init__(self, slots: torch.Tensor, episode_len: int, n_frames: int = 5, window: int = 100, stride: int | None = None):
+    def __init__(
+        self, slots: torch.Tensor, episode_len: int, n_frames: int = 5, window: int = 100, stride: int | None = None
+    ):
         super().__init__(slots, episode_len)
         if not 2 <= n_frames <= min(window, episode_len):
             raise ValueError(
                 f"n_frames={n_frames} must be between 2 and min(window={window}, episode_len={episode_len})"
             )
         if stride is not None and not 1 <= stride * (n_frames - 1) < episode_len:
-            raise ValueError(f"stride={stride} x (n_frames - 1) = {stride * (n_frames - 1)} must be in 1..episode_len - 1 = {episode_len - 1}")
+            raise ValueError(
+                f"stride={stride} x (n_frames - 1) = {stride * (n_frames - 1)} must be in 1..episode_len - 1 = "
+                f"{episode_len - 1}"
+            )
         self.n_frames, self.window, self.stride = n_frames, window, stride
 
     def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:

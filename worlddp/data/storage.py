@@ -70,7 +70,8 @@ def read_json(path: Path) -> dict:
         return json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise ValueError(
-            f"{path} is not valid JSON ({error}): worlddp replaces its files atomically, so it was cut short or edited by "
+            f"{path} is not valid JSON ({error}): worlddp replaces its files atomically, so it was cut short or "
+            "edited by "
             "something else; restore it from a copy, or delete the directory it describes and make it again"
         ) from None
 
@@ -78,7 +79,11 @@ def read_json(path: Path) -> dict:
 def check_same_config(existing: dict[str, Any], requested: dict[str, Any], where: Path) -> None:
     """Raise ``DatasetMismatch`` naming every field where the two configurations differ."""
     fields = sorted(set(existing) | set(requested))
-    diffs = [f"{k}: {existing.get(k)!r} there, {requested.get(k)!r} asked" for k in fields if existing.get(k) != requested.get(k)]
+    diffs = [
+        f"{k}: {existing.get(k)!r} there, {requested.get(k)!r} asked"
+        for k in fields
+        if existing.get(k) != requested.get(k)
+    ]
     if diffs:
         raise DatasetMismatch(
             f"{where} was made with another configuration ({'; '.join(diffs)}); nothing was written. "
@@ -115,7 +120,7 @@ def load_card(root: Path) -> dict:
         )
     card = read_json(path)
     if card.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a worlddp play-dataset card (expected \"format\": \"{FORMAT}\")")
+        raise ValueError(f'{path} is not a worlddp play-dataset card (expected "format": "{FORMAT}")')
     return card
 
 

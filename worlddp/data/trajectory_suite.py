@@ -73,8 +73,13 @@ def _play_states(env: PlayEnv, policy: OraclePlayPolicy) -> tuple[list[SimState]
 
 
 def trajectory_suite(
-    task: str, num_episodes: int = 50, offset: int | None = None, play_seed: int = TRAJECTORY_PLAY_SEED, seed: int = 0,
-    oracle: str = "plan", noise: float = 0.1,
+    task: str,
+    num_episodes: int = 50,
+    offset: int | None = None,
+    play_seed: int = TRAJECTORY_PLAY_SEED,
+    seed: int = 0,
+    oracle: str = "plan",
+    noise: float = 0.1,
 ) -> EpisodeSuite:
     """``num_episodes`` (frame, frame ``offset`` later) episodes of ``task`` from held-out play episodes
     (collection seed ``play_seed``), start frames drawn with ``seed``."""
@@ -102,8 +107,17 @@ def trajectory_suite(
     finally:
         env.close()
     if len(episodes) < num_episodes:
-        raise RuntimeError(f"{spec.name}: only {len(episodes)} of {num_episodes} valid trajectory episodes in {tries} play episodes")
-    provenance = {"kind": "trajectory", "play_seed": play_seed, "oracle": oracle, "noise": noise, "offset": offset, "episodes": used}
+        raise RuntimeError(
+            f"{spec.name}: only {len(episodes)} of {num_episodes} valid trajectory episodes in {tries} play episodes"
+        )
+    provenance = {
+        "kind": "trajectory",
+        "play_seed": play_seed,
+        "oracle": oracle,
+        "noise": noise,
+        "offset": offset,
+        "episodes": used,
+    }
     return EpisodeSuite(task=spec.name, seed=seed, episodes=episodes, provenance=provenance)
 
 
@@ -112,9 +126,13 @@ def check_held_out(suite: EpisodeSuite, collection: dict, dataset: str) -> None:
     provenance = suite.provenance or {}
     if provenance.get("kind") != "trajectory":
         return
-    same = collection.get("seed") == provenance["play_seed"] and collection.get("oracle", "plan") == provenance["oracle"]
+    same = (
+        collection.get("seed") == provenance["play_seed"] and collection.get("oracle", "plan") == provenance["oracle"]
+    )
     if same:
         raise ManifestError(
-            f"the trajectory suite's play episodes (seed {provenance['play_seed']}) are the training data's: {dataset} was collected "
-            f"with seed {collection.get('seed')}; collect training data with another seed or make the suite with another play_seed"
+            f"the trajectory suite's play episodes (seed {provenance['play_seed']}) are the training data's: "
+            f"{dataset} was collected "
+            f"with seed {collection.get('seed')}; collect training data with another seed or make the suite with "
+            "another play_seed"
         )

@@ -54,7 +54,15 @@ def _row(*columns: torch.Tensor) -> torch.Tensor:
 
 
 def entity_features(
-    layout: EntityLayout, ee_pos, ee_yaw, ee_vel, gripper_state, qpos, button_states=None, drawer_pos=None, window_pos=None,
+    layout: EntityLayout,
+    ee_pos,
+    ee_yaw,
+    ee_vel,
+    gripper_state,
+    qpos,
+    button_states=None,
+    drawer_pos=None,
+    window_pos=None,
 ) -> torch.Tensor:
     """(..., E, ENTITY_WIDTH) float32 features of one or many frames.
 
@@ -69,7 +77,10 @@ def entity_features(
     for name in layout.entities[2:]:
         if name.startswith("cube"):
             address = layout.cube_qpos[cube]
-            position, yaw = qpos[..., address : address + 3], quaternion_yaw(qpos[..., address + 3 : address + 7])[..., None]
+            position, yaw = (
+                qpos[..., address : address + 3],
+                quaternion_yaw(qpos[..., address + 3 : address + 7])[..., None],
+            )
             rows.append(_row(position, (CUBE_SYMMETRY * yaw).sin(), (CUBE_SYMMETRY * yaw).cos()))
             cube += 1
         elif name.startswith("button"):
@@ -88,5 +99,11 @@ def simulator_features(layout: EntityLayout, simulator) -> torch.Tensor:
     state, objects, proprio = simulator.get_state(), simulator.object_state(), simulator.proprio()
     scene = {}
     if simulator.is_scene:
-        scene = {"button_states": state.button_states, "drawer_pos": [objects.drawer_pos], "window_pos": [objects.window_pos]}
-    return entity_features(layout, proprio["ee_pos"], proprio["ee_yaw"], proprio["ee_vel"], proprio["gripper_state"], state.qpos, **scene)
+        scene = {
+            "button_states": state.button_states,
+            "drawer_pos": [objects.drawer_pos],
+            "window_pos": [objects.window_pos],
+        }
+    return entity_features(
+        layout, proprio["ee_pos"], proprio["ee_yaw"], proprio["ee_vel"], proprio["gripper_state"], state.qpos, **scene
+    )

@@ -166,10 +166,16 @@ class OGBenchTask(gym.Env):
         values outside the box are clipped by OGBench's controller (as its own envs do)."""
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (5,):
-            raise ValueError(f"{self.task_spec.name}: an action of shape {action.shape}; the env takes one action of shape (5,) per step "
-                             "(dx, dy, dz, yaw rate, gripper, each in [-1, 1])")
+            raise ValueError(
+                f"{self.task_spec.name}: an action of shape {action.shape}; the env takes one action of shape (5,) "
+                "per step "
+                "(dx, dy, dz, yaw rate, gripper, each in [-1, 1])"
+            )
         if not np.isfinite(action).all():
-            raise ValueError(f"{self.task_spec.name}: action {action.tolist()} is not finite (NaN or inf); check the policy that produced it")
+            raise ValueError(
+                f"{self.task_spec.name}: action {action.tolist()} is not finite (NaN or inf); check the policy that "
+                "produced it"
+            )
         self.sim.step(action)
         obs = self._observe()
         return obs, float(obs[keys.SUCCESS][0]), False, False, {}
@@ -185,7 +191,11 @@ class OGBenchTask(gym.Env):
             masks = (labels[None] == np.arange(num_entities, dtype=np.uint8)[:, None, None]).astype(np.uint8)
         else:
             masks = np.zeros((num_entities, sim.image_size, sim.image_size), dtype=np.uint8)
-        return {keys.PIXELS: channels_first(sim.render()), keys.GOAL_PIXELS: self._goal_pixels, keys.ENTITY_MASKS: masks}
+        return {
+            keys.PIXELS: channels_first(sim.render()),
+            keys.GOAL_PIXELS: self._goal_pixels,
+            keys.ENTITY_MASKS: masks,
+        }
 
     def _observe(self) -> dict:
         sim, goal = self.sim, self._goal_objects

@@ -59,15 +59,23 @@ def make_env(
         raise ValueError(f"budget={budget} must be a positive number of steps")
     base = GymWrapper(
         OGBenchTask(
-            spec.name, image_size=image_size, look=look, episodes=episodes, render_masks=render_masks, render=render,
-            suite_start=suite_start, suite_stride=suite_stride,
+            spec.name,
+            image_size=image_size,
+            look=look,
+            episodes=episodes,
+            render_masks=render_masks,
+            render=render,
+            suite_start=suite_start,
+            suite_stride=suite_stride,
         ),
         device=device,
     )
     env = TransformedEnv(
         base,
         Compose(
-            DTypeCastTransform(torch.uint8, torch.bool, in_keys=[k for k in keys.BOOL_KEYS if render or k != keys.ENTITY_MASKS]),
+            DTypeCastTransform(
+                torch.uint8, torch.bool, in_keys=[k for k in keys.BOOL_KEYS if render or k != keys.ENTITY_MASKS]
+            ),
             StepCounter(max_steps=budget),
             InitTracker(),
         ),

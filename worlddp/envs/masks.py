@@ -29,9 +29,7 @@ def patch_coverage(masks: torch.Tensor, patch_size: int) -> torch.Tensor:
     return coverage.reshape(*lead, num_entities, -1)
 
 
-def masks_to_patches(
-    masks: torch.Tensor, patch_size: int, threshold: float = PATCH_COVERAGE_THRESHOLD
-) -> torch.Tensor:
+def masks_to_patches(masks: torch.Tensor, patch_size: int, threshold: float = PATCH_COVERAGE_THRESHOLD) -> torch.Tensor:
     """Downsample (..., E, H, W) entity masks to (..., E, P) patch masks by the paper's rule.
 
     A patch belongs to an entity when that entity covers more than ``threshold`` (15 %) of its area, so

@@ -45,7 +45,6 @@ def _backend_error(error: BaseException) -> RenderBackendError:
     return RenderBackendError(_GL_HELP.format(backend=os.environ.get("MUJOCO_GL"), error=error))
 
 
-
 def _load_ogbench_class(entry_point: str):
     """The OGBench env class; its module imports dm_control, which loads the OpenGL backend named by
     MUJOCO_GL at import time, so a missing GL stack shows up here first."""
@@ -164,7 +163,9 @@ class Simulator:
                 geom_entity[g] = 2 + entity_bodies.index(root)
         missing = [b for b in entity_bodies if b not in roots]
         if missing:
-            raise ValueError(f"bodies {missing} not found in the OGBench model; known top-level bodies: {sorted(set(roots))}")
+            raise ValueError(
+                f"bodies {missing} not found in the OGBench model; known top-level bodies: {sorted(set(roots))}"
+            )
         self._geom_entity = geom_entity
         self._gripper_geom = np.array(
             [model.body(int(model.geom_bodyid[g])).name.startswith(_GRIPPER_BODY_PREFIX) for g in range(model.ngeom)]

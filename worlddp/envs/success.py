@@ -64,7 +64,10 @@ def scene_success(state: ObjectState, goal: ObjectState) -> Success:
     cube_ok = bool((_cube_distances(state, goal) <= OGBENCH_CUBE_TOLERANCE).all())
     return Success(
         success=buttons and drawer_err <= DRAWER_TOLERANCE and window_err <= PAPER_WINDOW_TOLERANCE,
-        success_ogbench=cube_ok and buttons and drawer_err <= DRAWER_TOLERANCE and window_err <= OGBENCH_WINDOW_TOLERANCE,
+        success_ogbench=cube_ok
+        and buttons
+        and drawer_err <= DRAWER_TOLERANCE
+        and window_err <= OGBENCH_WINDOW_TOLERANCE,
         cubes_placed=0,
         buttons_match=buttons,
     )

@@ -127,9 +127,11 @@ def load_suite(path: str | Path, task: str | None = None) -> EpisodeSuite:
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
         raise ManifestError(f"episode manifest {path} is not valid JSON: {error}") from None
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
-        raise ManifestError(f"{path} is not a worlddp episode manifest (expected \"format\": \"{MANIFEST_FORMAT}\")")
+        raise ManifestError(f'{path} is not a worlddp episode manifest (expected "format": "{MANIFEST_FORMAT}")')
     if data.get("version") != MANIFEST_VERSION:
-        raise ManifestError(f"{path} has manifest version {data.get('version')!r}; this worlddp reads {MANIFEST_VERSION}")
+        raise ManifestError(
+            f"{path} has manifest version {data.get('version')!r}; this worlddp reads {MANIFEST_VERSION}"
+        )
     manifest_task = data.get("task")
     get_task(manifest_task, source=f"task in manifest {path}")
     if task is not None and manifest_task != task:
@@ -139,7 +141,7 @@ def load_suite(path: str | Path, task: str | None = None) -> EpisodeSuite:
         )
     raw = data.get("episodes")
     if not isinstance(raw, list) or not raw:
-        raise ManifestError(f"episode manifest {path} has no episodes (expected a non-empty list under \"episodes\")")
+        raise ManifestError(f'episode manifest {path} has no episodes (expected a non-empty list under "episodes")')
     episodes = []
     for index, item in enumerate(raw):
         try:
@@ -149,7 +151,13 @@ def load_suite(path: str | Path, task: str | None = None) -> EpisodeSuite:
                 f"episode {index} of manifest {path} is malformed ({type(error).__name__}: {error}); each episode "
                 "needs start and goal with qpos and qvel lists (and button_states for scene tasks)"
             ) from None
-    return EpisodeSuite(task=manifest_task, seed=data.get("seed"), episodes=episodes, source=str(path), provenance=data.get("provenance"))
+    return EpisodeSuite(
+        task=manifest_task,
+        seed=data.get("seed"),
+        episodes=episodes,
+        source=str(path),
+        provenance=data.get("provenance"),
+    )
 
 
 def check_suite_fits(suite: EpisodeSuite, sim: Simulator) -> None:

@@ -85,6 +85,7 @@ def failure_level(record: dict) -> str | None:
 def summarise_diagnostics(records: list[dict]) -> dict:
     """Medians over episodes: final / initial distance (mean over scored objects), success at any step,
     tracking ratio, plan ratio, and the count of failed episodes per level."""
+
     def ratio(r):
         initial = sum(r["initial_distance"]) / len(r["initial_distance"])
         return (sum(r["final_distance"]) / len(r["final_distance"])) / max(initial, 1e-9)

@@ -34,7 +34,13 @@ from worlddp.eval.diagnostics import (
 from worlddp.figures import line_chart, save_episode_video
 from worlddp.policy.keys import IS_INIT, PLAN_SECONDS, SUBGOAL
 
-KEPT = [keys.EPISODE_INDEX, ("next", keys.SUCCESS), ("next", keys.SUCCESS_OGBENCH), ("next", keys.CUBES_PLACED), ("next", keys.BUTTONS_MATCH)]
+KEPT = [
+    keys.EPISODE_INDEX,
+    ("next", keys.SUCCESS),
+    ("next", keys.SUCCESS_OGBENCH),
+    ("next", keys.CUBES_PLACED),
+    ("next", keys.BUTTONS_MATCH),
+]
 VIDEO_KEYS = [keys.PIXELS, keys.GOAL_PIXELS]
 
 
@@ -82,8 +88,16 @@ class _EnvFactory:
     def __call__(self):
         render = self.image_size is not None
         env = make_env(
-            self.task, image_size=self.image_size if render else UNRENDERED_SIZE, look=self.look if render else "fast", seed=self.seed,
-            episodes=self.suite, budget=self.budget, render_masks=False, render=render, suite_start=self.start, suite_stride=self.stride,
+            self.task,
+            image_size=self.image_size if render else UNRENDERED_SIZE,
+            look=self.look if render else "fast",
+            seed=self.seed,
+            episodes=self.suite,
+            budget=self.budget,
+            render_masks=False,
+            render=render,
+            suite_start=self.start,
+            suite_stride=self.stride,
         )
         env.append_transform(self.primer.clone())
         return env
@@ -106,10 +120,17 @@ class EpisodeSeeding(TensorDictModuleBase):
         return tensordict
 
 
-
 def run_episodes(
-    method: Method, suite: EpisodeSuite, budget: int, workers: int = 1, seed: int = 0, video_episodes: int = 0, progress: bool = True,
-    backend: str = "process", options: dict | None = None, device: str | None = None,
+    method: Method,
+    suite: EpisodeSuite,
+    budget: int,
+    workers: int = 1,
+    seed: int = 0,
+    video_episodes: int = 0,
+    progress: bool = True,
+    backend: str = "process",
+    options: dict | None = None,
+    device: str | None = None,
 ):
     """(one record per suite episode, the first ``video_episodes`` episodes' frames) from ``workers``
     collector workers of a ``worlddp.collectors`` backend; the policy is moved to and runs on ``device``
@@ -123,7 +144,12 @@ def run_episodes(
     policy = TensorDictSequential(EpisodeSeeding(seed), method.policy)
     factories = [_EnvFactory(method, suite, budget, w, workers, seed) for w in range(workers)]
     collector = make_collector(
-        factories, policy=policy, frames_per_worker=budget, rounds=math.ceil(count / workers), backend=backend, options=options,
+        factories,
+        policy=policy,
+        frames_per_worker=budget,
+        rounds=math.ceil(count / workers),
+        backend=backend,
+        options=options,
         policy_device=device,
     )
     records, videos = {}, {}
@@ -186,13 +212,31 @@ def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
 
 
 def evaluate_method(
-    method: Method, suite: EpisodeSuite, budget: int, out_dir: Path, workers: int = 1, seed: int = 0, videos: int = 2,
-    backend: str = "process", options: dict | None = None, device: str | None = None,
+    method: Method,
+    suite: EpisodeSuite,
+    budget: int,
+    out_dir: Path,
+    workers: int = 1,
+    seed: int = 0,
+    videos: int = 2,
+    backend: str = "process",
+    options: dict | None = None,
+    device: str | None = None,
 ) -> dict:
     began = time.perf_counter()
-    records, frames = run_episodes(method, suite, budget, workers, seed, videos, backend=backend, options=options, device=device)
+    records, frames = run_episodes(
+        method, suite, budget, workers, seed, videos, backend=backend, options=options, device=device
+    )
     wall = time.perf_counter() - began
-    metrics = {"method": method.name, "task": method.task, **method.info, "budget": budget, "workers": workers, "backend": backend, "seed": seed}
+    metrics = {
+        "method": method.name,
+        "task": method.task,
+        **method.info,
+        "budget": budget,
+        "workers": workers,
+        "backend": backend,
+        "seed": seed,
+    }
     num_cubes = sum(name.startswith("cube") for name in get_task(method.task).objects)
     metrics |= summarise(records, method.task, num_cubes)
     metrics |= {"device": device_name(device), "wall_seconds": wall, "per_episode": records}
@@ -208,6 +252,11 @@ DISTANCE_PLOT_EPISODES = 6
 def distance_plot(records: list[dict], task: str):
     """The scored objects' mean distance to their goals over each episode's steps."""
     unit = "m, buttons 0/1" if get_task(task).is_scene else "m"
-    series = {f"episode {r['episode']} ({'success' if r['success'] else r['failure_level']})":
-              (list(range(1, len(r["distance_curve"]) + 1)), r["distance_curve"]) for r in records}
+    series = {
+        f"episode {r['episode']} ({'success' if r['success'] else r['failure_level']})": (
+            list(range(1, len(r["distance_curve"]) + 1)),
+            r["distance_curve"],
+        )
+        for r in records
+    }
     return line_chart(f"{task}: scored objects' distance to the goal ({unit}) per step", series)

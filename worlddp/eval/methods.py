@@ -106,7 +106,8 @@ def _world_model(cfg: DictConfig, contact: bool = True) -> TrainedWorldModel:
 def _same_states(wm: TrainedWorldModel, trained: TrainedPolicy) -> None:
     if (wm.slot_card["num_slots"], wm.slot_card["slot_dim"]) != trained.encoder.slot_shape:
         raise ValueError(
-            f"the world model's states {wm.slot_card['num_slots']} x {wm.slot_card['slot_dim']} and the policy's encoder's "
+            f"the world model's states {wm.slot_card['num_slots']} x {wm.slot_card['slot_dim']} and the policy's "
+            "encoder's "
             f"{trained.encoder.slot_shape} differ: train both on one state cache"
         )
 
@@ -126,7 +127,13 @@ def _label(cfg: DictConfig) -> dict:
 
 def dp_method(cfg: DictConfig) -> Method:
     trained = _policy(cfg)
-    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, inference_steps=cfg.inference_steps, compile=cfg.compile)
+    executor = ChunkExecutor(
+        trained.policy,
+        trained.encoder,
+        replan_every=cfg.replan_every,
+        inference_steps=cfg.inference_steps,
+        compile=cfg.compile,
+    )
     horizon = trained.policy.cfg.horizon
     info = _label(cfg) | {"policy_horizon": horizon, "inference_steps": cfg.inference_steps}
     return Method("dp", cfg.task, executor, executor.primer(), trained.image_size, trained.look, info=info)
@@ -134,8 +141,13 @@ def dp_method(cfg: DictConfig) -> Method:
 
 def _planner_info(planner_cfg: PlannerConfig) -> dict:
     return {
-        "planner": planner_cfg.name, "planning_horizon": planner_cfg.planning_horizon, "num_candidates": planner_cfg.num_candidates,
-        "top_k": planner_cfg.top_k, "optim_steps": planner_cfg.optim_steps, "sigma": planner_cfg.sigma, "lambda_plan": planner_cfg.lambda_plan,
+        "planner": planner_cfg.name,
+        "planning_horizon": planner_cfg.planning_horizon,
+        "num_candidates": planner_cfg.num_candidates,
+        "top_k": planner_cfg.top_k,
+        "optim_steps": planner_cfg.optim_steps,
+        "sigma": planner_cfg.sigma,
+        "lambda_plan": planner_cfg.lambda_plan,
     }
 
 
@@ -146,35 +158,81 @@ def worlddp_method(cfg: DictConfig) -> Method:
     env = wm.latent_env(planner_cfg)
     stages = _stages(cfg, wm)
     steps = cfg.steps_per_subgoal or planner_cfg.gap
-    source = PlannedSubgoals(make_planner(planner_cfg, env), stages, wm.seeds(planner_cfg), len(get_task(cfg.task).objects), skip_placed=cfg.task == "cube-triple")
+    source = PlannedSubgoals(
+        make_planner(planner_cfg, env),
+        stages,
+        wm.seeds(planner_cfg),
+        len(get_task(cfg.task).objects),
+        skip_placed=cfg.task == "cube-triple",
+    )
     replan_every = cfg.replan_every or min(DEFAULT_REPLAN_EVERY, trained.policy.cfg.horizon)
-    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps, compile=cfg.compile)
-    scheduler = SubgoalScheduler(source, trained.encoder, steps, behind_ratio=cfg.behind_ratio, scored=scored_objects(cfg.task))
+    executor = ChunkExecutor(
+        trained.policy,
+        trained.encoder,
+        replan_every=replan_every,
+        goal_key=SUBGOAL,
+        inference_steps=cfg.inference_steps,
+        compile=cfg.compile,
+    )
+    scheduler = SubgoalScheduler(
+        source, trained.encoder, steps, behind_ratio=cfg.behind_ratio, scored=scored_objects(cfg.task)
+    )
     policy = HierarchicalPolicy(scheduler, executor)
-    info = _label(cfg) | _planner_info(planner_cfg) | {
-        "gap": planner_cfg.gap, "steps_per_subgoal": steps, "replan_every": replan_every, "behind_ratio": cfg.behind_ratio, "stages": stages,
-        "policy_horizon": trained.policy.cfg.horizon, "contact": wm.contact_head is not None, "object_states": wm.object_tokens,
-        "latent_prior": planner_cfg.prior,
-    }
-    return Method("worlddp", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info)
+    info = (
+        _label(cfg)
+        | _planner_info(planner_cfg)
+        | {
+            "gap": planner_cfg.gap,
+            "steps_per_subgoal": steps,
+            "replan_every": replan_every,
+            "behind_ratio": cfg.behind_ratio,
+            "stages": stages,
+            "policy_horizon": trained.policy.cfg.horizon,
+            "contact": wm.contact_head is not None,
+            "object_states": wm.object_tokens,
+            "latent_prior": planner_cfg.prior,
+        }
+    )
+    return Method(
+        "worlddp", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info
+    )
 
 
 def hecrl_method(cfg: DictConfig) -> Method:
     trained = _policy(cfg)
     if cfg.subgoal_run is None:
-        raise ValueError("method=hecrl needs subgoal_run=RUN (a recipes/train.py stage=subgoals run on the policy's slot cache)")
+        raise ValueError(
+            "method=hecrl needs subgoal_run=RUN (a recipes/train.py stage=subgoals run on the policy's slot cache)"
+        )
     run_cfg = run_config(cfg.subgoal_run)
     slot_card = run_slot_card(run_cfg)
     if (slot_card["num_slots"], slot_card["slot_dim"]) != trained.encoder.slot_shape:
-        raise ValueError(f"the subgoal generator's slots {slot_card['num_slots']} x {slot_card['slot_dim']} and the policy's {trained.encoder.slot_shape} differ")
+        raise ValueError(
+            f"the subgoal generator's slots {slot_card['num_slots']} x {slot_card['slot_dim']} and the policy's "
+            f"{trained.encoder.slot_shape} differ"
+        )
     _, generator = load_run(cfg.subgoal_run, lambda c: build_subgoal_model(c, slot_card), "subgoals")
     steps = cfg.steps_per_subgoal or trained.policy.cfg.horizon
-    scheduler = SubgoalScheduler(GeneratedSubgoals(generator.requires_grad_(False), cfg.inference_steps), trained.encoder, steps)
-    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=cfg.replan_every, goal_key=SUBGOAL, inference_steps=cfg.inference_steps, compile=cfg.compile)
+    scheduler = SubgoalScheduler(
+        GeneratedSubgoals(generator.requires_grad_(False), cfg.inference_steps), trained.encoder, steps
+    )
+    executor = ChunkExecutor(
+        trained.policy,
+        trained.encoder,
+        replan_every=cfg.replan_every,
+        goal_key=SUBGOAL,
+        inference_steps=cfg.inference_steps,
+        compile=cfg.compile,
+    )
     policy = HierarchicalPolicy(scheduler, executor)
-    info = _label(cfg) | {"steps_per_subgoal": steps, "policy_horizon": trained.policy.cfg.horizon,
-            "subgoal_spacing": run_cfg.subgoals.spacing}
-    return Method("hecrl", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info)
+    info = _label(cfg) | {
+        "steps_per_subgoal": steps,
+        "policy_horizon": trained.policy.cfg.horizon,
+        "subgoal_spacing": run_cfg.subgoals.spacing,
+    }
+    return Method(
+        "hecrl", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info
+    )
 
 
 def _mpc_planner_config(cfg: DictConfig) -> PlannerConfig:
@@ -186,7 +244,9 @@ def _mpc_planner_config(cfg: DictConfig) -> PlannerConfig:
         return PlannerConfig.from_config(base | ({"gap": m.chunk} if m.chunk else {}))
     accelerator = {"compile": cfg.planner.compile, "bf16": cfg.planner.bf16}  # the planner group's flags
     return PlannerConfig.from_config(
-        OmegaConf.to_container(m.planner, resolve=True) | {"planning_horizon": m.horizon, "gap": m.chunk, "seeds": "none"} | accelerator
+        OmegaConf.to_container(m.planner, resolve=True)
+        | {"planning_horizon": m.horizon, "gap": m.chunk, "seeds": "none"}
+        | accelerator
     )
 
 
@@ -199,11 +259,33 @@ def mpc_method(cfg: DictConfig) -> Method:
     budget = m.budget[cfg.task] if baseline else m.budget
     target = _stages(cfg, wm)[0]
     seeds = wm.seeds(planner_cfg)
-    policy = RecedingChunkMPC(make_planner(planner_cfg, env), wm.state_encoder, target, m.execute, budget, seeds, len(get_task(cfg.task).objects))
-    info = _label(cfg) | _planner_info(planner_cfg) | {
-        "chunk": planner_cfg.gap, "execute": m.execute, "budget_chunks": budget, "target": target,
-    }
+    policy = RecedingChunkMPC(
+        make_planner(planner_cfg, env),
+        wm.state_encoder,
+        target,
+        m.execute,
+        budget,
+        seeds,
+        len(get_task(cfg.task).objects),
+    )
+    info = (
+        _label(cfg)
+        | _planner_info(planner_cfg)
+        | {
+            "chunk": planner_cfg.gap,
+            "execute": m.execute,
+            "budget_chunks": budget,
+            "target": target,
+        }
+    )
     return Method(m.name, cfg.task, policy, policy.primer(), wm.image_size, wm.look, info=info)
 
 
-METHODS = {"worlddp": worlddp_method, "dp": dp_method, "hecrl": hecrl_method, "mpc": mpc_method, "dinowm": mpc_method, "lewm": mpc_method}
+METHODS = {
+    "worlddp": worlddp_method,
+    "dp": dp_method,
+    "hecrl": hecrl_method,
+    "mpc": mpc_method,
+    "dinowm": mpc_method,
+    "lewm": mpc_method,
+}

@@ -61,7 +61,9 @@ def plan_between_frames(cfg: DictConfig, out_dir: Path) -> dict:
     rows = data.gather(torch.arange(base + first, base + cfg.start + 1))
     goal_row = data.gather(torch.tensor([base + cfg.start + cfg.offset]))
     history, goal = rows[SLOTS][None], goal_row[SLOTS]  # (1, H, N, d), (1, N, d)
-    mask, ref = select_targets(history[:, -1], goal, cfg.target if isinstance(cfg.target, (str, int)) else list(cfg.target))
+    mask, ref = select_targets(
+        history[:, -1], goal, cfg.target if isinstance(cfg.target, (str, int)) else list(cfg.target)
+    )
     start = planning_start(history, goal, mask, ref)
     torch.manual_seed(cfg.seed)
     began = time.perf_counter()
@@ -70,9 +72,17 @@ def plan_between_frames(cfg: DictConfig, out_dir: Path) -> dict:
     out = planner(start)
     seconds = time.perf_counter() - began
     metrics = {
-        "task": wm.task, "planner": planner_cfg.name, "episode_slot": int(episodes[cfg.episode]), "start": cfg.start, "offset": cfg.offset,
-        "planning_horizon": planner_cfg.planning_horizon, "num_candidates": planner_cfg.num_candidates, "optim_steps": planner_cfg.optim_steps,
-        "top_k": planner_cfg.top_k, "plan_seconds": seconds, "threads": torch.get_num_threads(),
+        "task": wm.task,
+        "planner": planner_cfg.name,
+        "episode_slot": int(episodes[cfg.episode]),
+        "start": cfg.start,
+        "offset": cfg.offset,
+        "planning_horizon": planner_cfg.planning_horizon,
+        "num_candidates": planner_cfg.num_candidates,
+        "optim_steps": planner_cfg.optim_steps,
+        "top_k": planner_cfg.top_k,
+        "plan_seconds": seconds,
+        "threads": torch.get_num_threads(),
         "start_distance": object_slot_cost(history[:, -1], goal, mask).item(),
         "plan_distance": object_slot_cost(out[SUBGOALS][:, -1], goal, mask).item(),
         "plan_cost": out[PLAN_COST].item(),

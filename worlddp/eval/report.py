@@ -10,9 +10,24 @@ from pathlib import Path
 from worlddp.figures import bar_chart
 
 SUMMARY_KEYS = (
-    "success", "success_ogbench", "at_least_1_cubes", "at_least_2_cubes", "at_least_3_cubes", "success_button", "success_drawer",
-    "success_window", "button_press", "success_any_step", "median_final_over_initial", "median_tracking_ratio", "median_plan_ratio",
-    "failures", "plans", "plan_seconds_median", "plan_seconds_max", "wall_seconds",
+    "success",
+    "success_ogbench",
+    "at_least_1_cubes",
+    "at_least_2_cubes",
+    "at_least_3_cubes",
+    "success_button",
+    "success_drawer",
+    "success_window",
+    "button_press",
+    "success_any_step",
+    "median_final_over_initial",
+    "median_tracking_ratio",
+    "median_plan_ratio",
+    "failures",
+    "plans",
+    "plan_seconds_median",
+    "plan_seconds_max",
+    "wall_seconds",
 )
 
 
@@ -30,13 +45,22 @@ def _median(values: list[float]) -> str:
 
 def episode_table(records: list[dict]) -> str:
     """One row per episode: success, the scored objects' distances, tracking and plan ratios, failure level."""
-    lines = ["| episode | success | any step | initial | final | best | median tracking / move | median plan ratio | failed at |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| episode | success | any step | initial | final | best | median tracking / move | median plan ratio | "
+        "failed at |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in records:
         tracking = [err / move for err, move in r.get("tracking", []) if move > 0]
         cells = [
-            r["episode"], "yes" if r["success"] else "no", "yes" if r["success_any_step"] else "no", _distances(r["initial_distance"]),
-            _distances(r["final_distance"]), _distances(r["best_distance"]), _median(tracking), _median(r.get("plan_ratios", [])),
+            r["episode"],
+            "yes" if r["success"] else "no",
+            "yes" if r["success_any_step"] else "no",
+            _distances(r["initial_distance"]),
+            _distances(r["final_distance"]),
+            _distances(r["best_distance"]),
+            _median(tracking),
+            _median(r.get("plan_ratios", [])),
             r.get("failure_level") or "–",
         ]
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
@@ -48,31 +72,58 @@ def results_markdown(metrics: dict) -> str:
     ``objects``, metres; scene buttons 0/1)."""
     settings = {k: v for k, v in metrics.items() if k not in SUMMARY_KEYS and k != "per_episode"}
     lines = ["| setting | value |", "|---|---|", *[f"| {k} | {_fmt(v)} |" for k, v in settings.items()], ""]
-    lines += ["| metric | value |", "|---|---|", *[f"| {k} | {_fmt(metrics[k])} |" for k in SUMMARY_KEYS if k in metrics], ""]
+    lines += [
+        "| metric | value |",
+        "|---|---|",
+        *[f"| {k} | {_fmt(metrics[k])} |" for k in SUMMARY_KEYS if k in metrics],
+        "",
+    ]
     records = metrics.get("per_episode", [])
     if records:
-        lines += [f"Episodes (distances of {', '.join(records[0]['objects'])} to the goal):", "", episode_table(records),
-                  "![distance to the goal per step](distance.png)", ""]
+        lines += [
+            f"Episodes (distances of {', '.join(records[0]['objects'])} to the goal):",
+            "",
+            episode_table(records),
+            "![distance to the goal per step](distance.png)",
+            "",
+        ]
     return "\n".join(lines)
 
 
 def diagnostics_table(runs: list[dict]) -> str:
     """Per run: success, success at any step, the median final / initial distance, the median tracking and
     plan ratios and the failed episodes per level."""
-    lines = ["| run | suite | episodes | success | at any step | final / initial distance | tracking / move | plan ratio | failed at |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| run | suite | episodes | success | at any step | final / initial distance | tracking / move | plan ratio "
+        "| failed at |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in runs:
         cell = lambda key: "–" if r.get(key) is None else f"{r[key]:.2f}"  # noqa: E731
         failures = ", ".join(f"{level} {n}" for level, n in (r.get("failures") or {}).items()) or "–"
-        lines.append(f"| {method_label(r)} | {r.get('suite_kind', '?')} | {r['episodes']} | {r['success']:.2f} | {cell('success_any_step')} | "
-                     f"{cell('median_final_over_initial')} | {cell('median_tracking_ratio')} | {cell('median_plan_ratio')} | {failures} |")
+        lines.append(
+            f"| {method_label(r)} | {r.get('suite_kind', '?')} | {r['episodes']} | {r['success']:.2f} | "
+            f"{cell('success_any_step')} | "
+            f"{cell('median_final_over_initial')} | {cell('median_tracking_ratio')} | {cell('median_plan_ratio')} | "
+            f"{failures} |"
+        )
     return "\n".join(lines) + "\n"
 
 
 BASELINE_NAMES = {"hecrl": "HECRL*", "mpc": "WorldDP w/o DP", "dinowm": "DINO-WM", "lewm": "LeWM"}
 ROW_ORDER = (  # the paper's layout: baselines, WorldDP, then its ablations
-    "DINO-WM", "LeWM", "HECRL*", "DP40", "DP100", "WorldDP", "WorldDP w/o PF (CEM)", "WorldDP w/o CP", "WorldDP w/o DP",
-    "WorldDP w/o OCE", "WorldDP, image-embedding cost", "WorldDP (DP100)",
+    "DINO-WM",
+    "LeWM",
+    "HECRL*",
+    "DP40",
+    "DP100",
+    "WorldDP",
+    "WorldDP w/o PF (CEM)",
+    "WorldDP w/o CP",
+    "WorldDP w/o DP",
+    "WorldDP w/o OCE",
+    "WorldDP, image-embedding cost",
+    "WorldDP (DP100)",
 )
 
 
@@ -164,12 +215,15 @@ def paper_layout_table(runs: list[dict]) -> str:
 def write_report(run_dirs: list[Path], out_dir: Path) -> str:
     runs = gather(run_dirs)
     if not runs:
-        raise FileNotFoundError(f"no evaluation metrics.json under {', '.join(map(str, run_dirs))}; run recipes/evaluate.py first")
+        raise FileNotFoundError(
+            f"no evaluation metrics.json under {', '.join(map(str, run_dirs))}; run recipes/evaluate.py first"
+        )
     text, table = comparison_table(runs)
     layout = paper_layout_table(runs)
     (out_dir / "report.md").write_text(
         f"Success rate (%), paper criterion, {len(runs)} runs\n\n{text}\n"
-        f"In the paper's layout (trajectory suites; in brackets the paper's own numbers, 224 px, 50 episodes):\n\n{layout}\n"
+        "In the paper's layout (trajectory suites; in brackets the paper's own numbers, 224 px, 50 "
+        f"episodes):\n\n{layout}\n"
         f"Where the episodes fail:\n\n{diagnostics_table(runs)}"
     )
     names = [f"{label} / {task}" for label, row in table.items() for task in row]

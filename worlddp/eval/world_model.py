@@ -32,18 +32,29 @@ def planner_move_errors(model, data: PlayData, split: str, gap: int, moves: int,
     predicted from the last frame alone as the planner's latent env does, over all slots
     (``planner_ratio_k``) and over the object slots alone (``planner_object_ratio_k``)."""
     if gap * moves >= data.episode_len:
-        raise ValueError(f"planner moves {moves} x gap {gap} = {gap * moves} steps do not fit episodes of {data.episode_len} steps: "
-                         "pass planner_gap and planner_horizon that do")
+        raise ValueError(
+            f"planner moves {moves} x gap {gap} = {gap * moves} steps do not fit episodes of {data.episode_len} steps: "
+            "pass planner_gap and planner_horizon that do"
+        )
     windows = fixed_batches(data.dynamics_windows(batch_size, split, moves + 1, stride=gap), seed=3)
     horizons = tuple(range(1, moves + 1))
     every = open_loop_errors(model, windows, horizons, context=PLANNER_HISTORY)
     objects = open_loop_errors(model, windows, horizons, slots=slice(FIRST_OBJECT_SLOT, None), context=PLANNER_HISTORY)
-    return {f"planner_ratio_{h}": every[f"error_ratio_{h}"] for h in horizons} | {
-        f"planner_object_ratio_{h}": objects[f"error_ratio_{h}"] for h in horizons} | {"planner_gap": gap, "planner_moves": moves}
+    return (
+        {f"planner_ratio_{h}": every[f"error_ratio_{h}"] for h in horizons}
+        | {f"planner_object_ratio_{h}": objects[f"error_ratio_{h}"] for h in horizons}
+        | {"planner_gap": gap, "planner_moves": moves}
+    )
 
 
-def evaluate_world_model(dynamics_run: str | Path, contact_run: str | Path | None, out_dir: Path, batch_size: int = 64,
-                         planner_gap: int | None = None, planner_horizon: int | None = None) -> dict:
+def evaluate_world_model(
+    dynamics_run: str | Path,
+    contact_run: str | Path | None,
+    out_dir: Path,
+    batch_size: int = 64,
+    planner_gap: int | None = None,
+    planner_horizon: int | None = None,
+) -> dict:
     dynamics_run = Path(dynamics_run)
     cfg = run_config(dynamics_run)
     slot_card = run_slot_card(cfg)
@@ -85,12 +96,20 @@ def object_track_chart(shown, predicted: torch.Tensor, gaps: torch.Tensor):
     for w in range(min(2, len(predicted))):
         xs = [0.0, *steps[w].tolist()]
         series[f"window {w} truth"] = (xs, shown[SLOTS][w, :, FIRST_OBJECT_SLOT, 0].tolist())
-        series[f"window {w} predicted"] = (xs, [float(shown[SLOTS][w, 0, FIRST_OBJECT_SLOT, 0]), *predicted[w, :, FIRST_OBJECT_SLOT, 0].tolist()])
+        series[f"window {w} predicted"] = (
+            xs,
+            [float(shown[SLOTS][w, 0, FIRST_OBJECT_SLOT, 0]), *predicted[w, :, FIRST_OBJECT_SLOT, 0].tolist()],
+        )
     return line_chart("world model rollout: first object token, column 0 (normalised x), truth vs open loop", series)
 
 
-def open_loop_errors(model: nn.Module, windows: list, horizons: tuple[int, ...] = (1, 3), slots: slice = slice(None),
-                     context: int | None = None) -> dict:
+def open_loop_errors(
+    model: nn.Module,
+    windows: list,
+    horizons: tuple[int, ...] = (1, 3),
+    slots: slice = slice(None),
+    context: int | None = None,
+) -> dict:
     """Open-loop MSE of slots rolled out from each window's first frame, and its ratio to the error of
     copying that frame (``error_ratio_h`` < 1: better than standing still), summed over ``windows``;
     ``slots`` selects the slots scored (default: all), ``context`` the frames each prediction sees."""
@@ -99,7 +118,9 @@ def open_loop_errors(model: nn.Module, windows: list, horizons: tuple[int, ...] 
         window = window.to(next(model.parameters()).device)
         frames = window[SLOTS]
         latents, gaps = window_moves(model, window)
-        rolled = model.dynamics.rollout(frames[:, :1], latents[:, : max(horizons)], gaps[:, : max(horizons)], context)[:, :, slots]
+        rolled = model.dynamics.rollout(frames[:, :1], latents[:, : max(horizons)], gaps[:, : max(horizons)], context)[
+            :, :, slots
+        ]
         truth = frames[:, :, slots]
         for h in horizons:
             model_err[h] += F.mse_loss(rolled[:, h - 1], truth[:, h]).item()

@@ -41,7 +41,9 @@ def sincos_position_features(grid_h: int, grid_w: int, dim: int) -> torch.Tensor
         raise ValueError(f"position feature size {dim} must be a multiple of 4")
     quarter = dim // 4
     freqs = 1.0 / (10000 ** (torch.arange(quarter) / quarter))
-    ys, xs = torch.meshgrid(torch.arange(grid_h, dtype=torch.float32), torch.arange(grid_w, dtype=torch.float32), indexing="ij")
+    ys, xs = torch.meshgrid(
+        torch.arange(grid_h, dtype=torch.float32), torch.arange(grid_w, dtype=torch.float32), indexing="ij"
+    )
     parts = []
     for coord in (ys.reshape(-1), xs.reshape(-1)):
         angles = coord[:, None] * freqs[None]
@@ -206,7 +208,9 @@ def read_dinov2_weights(path: str | Path) -> dict[str, torch.Tensor]:
             return _from_transformers(load_file(str(safetensors)))
         if binary.exists():
             return _from_transformers(torch.load(binary, map_location="cpu", weights_only=True))
-        raise FileNotFoundError(f"{path} holds neither model.safetensors nor pytorch_model.bin of a transformers Dinov2Model")
+        raise FileNotFoundError(
+            f"{path} holds neither model.safetensors nor pytorch_model.bin of a transformers Dinov2Model"
+        )
     state = torch.load(path, map_location="cpu", weights_only=True)
     return _from_transformers(state) if "embeddings.cls_token" in state else state
 

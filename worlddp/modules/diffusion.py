@@ -43,7 +43,9 @@ class DiffusionPolicyConfig:
 def squared_cosine_alphas_cumprod(steps: int, max_beta: float = 0.999) -> torch.Tensor:
     """Cumulative products of (1 - beta_t) of the squared-cosine schedule (Nichol & Dhariwal), (steps,)."""
     f = lambda t: math.cos((t + 0.008) / 1.008 * math.pi / 2) ** 2  # noqa: E731
-    betas = torch.tensor([min(1 - f((i + 1) / steps) / f(i / steps), max_beta) for i in range(steps)], dtype=torch.float64)
+    betas = torch.tensor(
+        [min(1 - f((i + 1) / steps) / f(i / steps), max_beta) for i in range(steps)], dtype=torch.float64
+    )
     return torch.cumprod(1 - betas, 0).float()
 
 
@@ -95,7 +97,9 @@ class ChunkDenoiser(nn.Module):
         self.context_in = nn.Linear(cfg.context_dim, h)
         self.memory_position = nn.Parameter(torch.zeros(1, 2, h))  # [step token, context token]
         self.memory_mlp = nn.Sequential(nn.Linear(h, 4 * h), nn.Mish(), nn.Linear(4 * h, h))
-        layer = nn.TransformerDecoderLayer(h, cfg.heads, 4 * h, dropout=cfg.dropout, activation="gelu", batch_first=True, norm_first=True)
+        layer = nn.TransformerDecoderLayer(
+            h, cfg.heads, 4 * h, dropout=cfg.dropout, activation="gelu", batch_first=True, norm_first=True
+        )
         self.decoder = nn.TransformerDecoder(layer, cfg.depth)
         self.norm = nn.LayerNorm(h)
         self.out = nn.Linear(h, cfg.sample_dim)
@@ -109,7 +113,9 @@ class ChunkDenoiser(nn.Module):
         memory = self.memory_mlp(memory + self.memory_position)
         x = self.action_in(noisy) + self.action_position[:, : noisy.shape[1]]
         mask = self.causal_mask[: x.shape[1], : x.shape[1]]
-        x = self.decoder(x, memory, tgt_mask=mask, tgt_is_causal=self.cfg.causal)  # stated: torch would test the mask on the host
+        x = self.decoder(
+            x, memory, tgt_mask=mask, tgt_is_causal=self.cfg.causal
+        )  # stated: torch would test the mask on the host
         return self.out(self.norm(x))
 
 
@@ -146,7 +152,9 @@ class Normalizer(nn.Module):
         return (raw - self.context_mean) / self.context_std
 
 
-def policy_context(slots: torch.Tensor, goal_slots: torch.Tensor, ee_pos: torch.Tensor, ee_vel: torch.Tensor) -> torch.Tensor:
+def policy_context(
+    slots: torch.Tensor, goal_slots: torch.Tensor, ee_pos: torch.Tensor, ee_vel: torch.Tensor
+) -> torch.Tensor:
     """(B, N, d), (B, N, d), (B, 3), (B, 3) -> (B, 2 N d + 6): the policy's conditioning vector."""
     return torch.cat([slots.flatten(-2), goal_slots.flatten(-2), ee_pos, ee_vel], dim=-1)
 
@@ -203,11 +211,17 @@ class DiffusionPolicy(nn.Module):
         return self._compiled[key]
 
     @torch.no_grad()
-    def sample(self, context: torch.Tensor, steps: int | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(
+        self, context: torch.Tensor, steps: int | None = None, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         net = self._denoiser()
         cond = self.normalizer.context(context)
-        noise_device = generator.device if generator is not None else context.device  # a CPU generator may drive GPU sampling
-        x = torch.randn(context.shape[0], self.cfg.horizon, self.cfg.sample_dim, generator=generator, device=noise_device).to(context.device)
+        noise_device = (
+            generator.device if generator is not None else context.device
+        )  # a CPU generator may drive GPU sampling
+        x = torch.randn(
+            context.shape[0], self.cfg.horizon, self.cfg.sample_dim, generator=generator, device=noise_device
+        ).to(context.device)
         times = self.schedule.timesteps(steps or self.cfg.inference_steps)
         for i, t in enumerate(times):
             eps = net(x, torch.full((x.shape[0],), t, device=x.device), cond)

@@ -43,7 +43,9 @@ class ActionEncoder(nn.Module):
         self.embed = nn.Linear(ACTION_DIM, cfg.hidden)
         self.cls = nn.Parameter(torch.zeros(1, 1, cfg.hidden))
         self.position = nn.Parameter(torch.randn(1, cfg.max_len + 1, cfg.hidden) * 0.02)
-        layer = nn.TransformerEncoderLayer(cfg.hidden, cfg.heads, 4 * cfg.hidden, dropout=0.0, batch_first=True, norm_first=True)
+        layer = nn.TransformerEncoderLayer(
+            cfg.hidden, cfg.heads, 4 * cfg.hidden, dropout=0.0, batch_first=True, norm_first=True
+        )
         self.encoder = nn.TransformerEncoder(layer, cfg.depth, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(cfg.hidden)
         self.out = nn.Linear(cfg.hidden, cfg.latent_dim)
@@ -107,7 +109,9 @@ class CDiTBlock(nn.Module):
         nn.init.zeros_(self.modulation[1].weight)
         nn.init.zeros_(self.modulation[1].bias)
 
-    def forward(self, x: torch.Tensor, context: torch.Tensor, cond: torch.Tensor, cross_mask: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, context: torch.Tensor, cond: torch.Tensor, cross_mask: torch.Tensor
+    ) -> torch.Tensor:
         """x (B, C, N, D) query tokens, context (B, C*N, D), cond (B, C, D), cross_mask (C*N, C*N)."""
         b, c, n, d = x.shape
         chunks = self.modulation(cond)[:, :, None].chunk(9, dim=-1)  # each (B, C, 1, D)
@@ -144,7 +148,8 @@ class CDiT(nn.Module):
         b, c, n, d = frames.shape
         if c > self.cfg.max_context or (n, d) != (self.cfg.num_slots, self.cfg.slot_dim):
             raise ValueError(
-                f"CDiT built for up to {self.cfg.max_context} frames of {self.cfg.num_slots} x {self.cfg.slot_dim} slots, "
+                f"CDiT built for up to {self.cfg.max_context} frames of {self.cfg.num_slots} x {self.cfg.slot_dim} "
+                "slots, "
                 f"got {c} frames of {n} x {d}"
             )
         width = self.cfg.width
@@ -159,7 +164,9 @@ class CDiT(nn.Module):
         shift, scale = self.final_modulation(cond)[:, :, None].chunk(2, dim=-1)
         return frames + self.final(_modulate(self.final_norm(x), shift, scale))  # residual: zero-init copies
 
-    def rollout(self, history: torch.Tensor, latents: torch.Tensor, gaps: torch.Tensor, context: int | None = None) -> torch.Tensor:
+    def rollout(
+        self, history: torch.Tensor, latents: torch.Tensor, gaps: torch.Tensor, context: int | None = None
+    ) -> torch.Tensor:
         """Autoregressive prediction for a batch of candidates, one forward per step for all of them.
 
         history (B, H, N, d) known frames; latents (B, T, A) and gaps (B, T) the moves after the last one.
@@ -225,7 +232,9 @@ def make_action_encoder(cfg: ActionEncoderConfig = ActionEncoderConfig()) -> Ten
 
 def make_dynamics(cfg: CDiTConfig) -> TensorDictModule:
     """``(context_slots, context_latents, context_gaps) -> predicted_slots`` (one teacher-forced pass)."""
-    return TensorDictModule(CDiT(cfg), in_keys=[CONTEXT_SLOTS, CONTEXT_LATENTS, CONTEXT_GAPS], out_keys=[PREDICTED_SLOTS])
+    return TensorDictModule(
+        CDiT(cfg), in_keys=[CONTEXT_SLOTS, CONTEXT_LATENTS, CONTEXT_GAPS], out_keys=[PREDICTED_SLOTS]
+    )
 
 
 def make_contact_head(cfg: ContactHeadConfig, in_dim: int) -> TensorDictModule:

@@ -67,17 +67,28 @@ class LeWorldModel(nn.Module):
         if cfg.image_size % cfg.patch_size:
             raise ValueError(f"lewm.image_size={cfg.image_size} must be a multiple of lewm.patch_size={cfg.patch_size}")
         self.cfg = cfg
-        self.vit = DinoV2(cfg.embed_dim, cfg.encoder_depth, cfg.encoder_heads, cfg.patch_size, cfg.image_size // cfg.patch_size)
+        self.vit = DinoV2(
+            cfg.embed_dim, cfg.encoder_depth, cfg.encoder_heads, cfg.patch_size, cfg.image_size // cfg.patch_size
+        )
         for block in self.vit.blocks:  # a plain ViT from scratch: no layer scale
             block.ls1.gamma.data.fill_(1.0)
             block.ls2.gamma.data.fill_(1.0)
         hidden = cfg.projector_hidden
-        self.projector = nn.Sequential(nn.Linear(cfg.embed_dim, hidden), nn.BatchNorm1d(hidden), nn.GELU(), nn.Linear(hidden, cfg.embed_dim))
+        self.projector = nn.Sequential(
+            nn.Linear(cfg.embed_dim, hidden), nn.BatchNorm1d(hidden), nn.GELU(), nn.Linear(hidden, cfg.embed_dim)
+        )
         self.encoder = action_encoder
-        self.dynamics = CDiT(CDiTConfig(
-            num_slots=1, slot_dim=cfg.embed_dim, latent_dim=action_encoder.cfg.latent_dim, depth=cfg.predictor_depth,
-            heads=cfg.predictor_heads, mlp_ratio=cfg.mlp_ratio, max_context=cfg.history,
-        ))
+        self.dynamics = CDiT(
+            CDiTConfig(
+                num_slots=1,
+                slot_dim=cfg.embed_dim,
+                latent_dim=action_encoder.cfg.latent_dim,
+                depth=cfg.predictor_depth,
+                heads=cfg.predictor_heads,
+                mlp_ratio=cfg.mlp_ratio,
+                max_context=cfg.history,
+            )
+        )
 
     def embed(self, pixels: torch.Tensor) -> torch.Tensor:
         lead = pixels.shape[:-3]
@@ -89,10 +100,11 @@ class LeWorldModel(nn.Module):
         emb = self.embed(pixels)  # (B, n, 1, D)
         predicted = self.dynamics(emb[:, :-1], latents, gaps)  # (B, n - 1, 1, D): teacher forcing
         prediction = F.mse_loss(predicted, emb[:, 1:])
-        regulariser = torch.stack([
-            sigreg(emb[:, t, 0], self.cfg.sigreg_projections, self.cfg.sigreg_knots) for t in range(emb.shape[1])
-        ]).mean()
-        return {"loss": prediction + self.cfg.sigreg_weight * regulariser, "prediction": prediction, "sigreg": regulariser}
-
-
-
+        regulariser = torch.stack(
+            [sigreg(emb[:, t, 0], self.cfg.sigreg_projections, self.cfg.sigreg_knots) for t in range(emb.shape[1])]
+        ).mean()
+        return {
+            "loss": prediction + self.cfg.sigreg_weight * regulariser,
+            "prediction": prediction,
+            "sigreg": regulariser,
+        }

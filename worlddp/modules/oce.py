@@ -25,6 +25,8 @@ def entity_ids(mask_logits: torch.Tensor) -> np.ndarray:
     """(B, N, P) mask logits -> (B, g, g) uint8: the most likely entity of each patch of the g x g grid."""
     grid = int(round(mask_logits.shape[-1] ** 0.5))
     return mask_logits.argmax(1).reshape(-1, grid, grid).cpu().numpy().astype("uint8")
+
+
 MASK_LOGITS = "mask_logits"  # (N, P)
 RECONSTRUCTION = "reconstruction"  # (P, D)
 
@@ -64,7 +66,9 @@ class SlotCorrector(nn.Module):
         self.to_v = nn.Linear(cfg.feature_dim, cfg.attention_dim, bias=False)
         self.gru = nn.GRUCell(cfg.attention_dim, cfg.slot_dim)
         hidden = cfg.mlp_ratio * cfg.slot_dim
-        self.mlp = nn.Sequential(nn.LayerNorm(cfg.slot_dim), nn.Linear(cfg.slot_dim, hidden), nn.GELU(), nn.Linear(hidden, cfg.slot_dim))
+        self.mlp = nn.Sequential(
+            nn.LayerNorm(cfg.slot_dim), nn.Linear(cfg.slot_dim, hidden), nn.GELU(), nn.Linear(hidden, cfg.slot_dim)
+        )
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         batch = features.shape[0]
@@ -134,17 +138,26 @@ class ObjectCentricEncoder(nn.Module):
     def entity_map(self, slots: torch.Tensor) -> np.ndarray:
         """(..., N, d) slots -> (..., g, g) uint8: the entity the decoder reads at each patch."""
         lead = slots.shape[:-2]
-        mask_logits, _ = self.decoder(slots.reshape(-1, *slots.shape[-2:]).to(self.decoder.position.device))  # (B, N, P)
+        mask_logits, _ = self.decoder(
+            slots.reshape(-1, *slots.shape[-2:]).to(self.decoder.position.device)
+        )  # (B, N, P)
         ids = entity_ids(mask_logits)
         return ids.reshape(*lead, *ids.shape[1:])
 
 
 def make_oce(cfg: OCEConfig) -> TensorDictModule:
-    return TensorDictModule(ObjectCentricEncoder(cfg), in_keys=[FEATURES], out_keys=[SLOTS, MASK_LOGITS, RECONSTRUCTION])
+    return TensorDictModule(
+        ObjectCentricEncoder(cfg), in_keys=[FEATURES], out_keys=[SLOTS, MASK_LOGITS, RECONSTRUCTION]
+    )
 
 
 def tversky_loss(
-    masks: torch.Tensor, targets: torch.Tensor, alpha: float = 0.99, beta: float = 0.01, eps: float = 1e-6, temperature: float = 0.2
+    masks: torch.Tensor,
+    targets: torch.Tensor,
+    alpha: float = 0.99,
+    beta: float = 0.01,
+    eps: float = 1e-6,
+    temperature: float = 0.2,
 ) -> torch.Tensor:
     """The paper's Tversky loss with inverse-size weighting.
 
@@ -194,7 +207,9 @@ def patch_targets(labels: torch.Tensor, num_entities: int, patch_size: int) -> t
     one if several do), else to the robot if it covers more than 15 %, else to the background."""
     coverage = patch_coverage(labels_to_masks(labels, num_entities), patch_size)  # (B, N, P)
     masks = coverage > PATCH_COVERAGE_THRESHOLD
-    priority = torch.tensor([1.0, 0.0] + [2.0] * (num_entities - 2), device=labels.device)  # objects > robot > background
+    priority = torch.tensor(
+        [1.0, 0.0] + [2.0] * (num_entities - 2), device=labels.device
+    )  # objects > robot > background
     score = torch.where(masks, priority[:, None] + coverage, coverage - 1.0)  # eligible entities first
     return masks, score.argmax(dim=1)
 

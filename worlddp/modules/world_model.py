@@ -17,8 +17,6 @@ class WorldModel(nn.Module):
         self.encoder, self.dynamics = encoder, dynamics
 
 
-
-
 def flatten_slots(slots: torch.Tensor) -> torch.Tensor:
     """(B, N, d) -> (B, N d): the contact head's ``slots`` input."""
     return slots.flatten(-2)

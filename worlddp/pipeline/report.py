@@ -15,7 +15,11 @@ CURVES = {  # stage directory: (its training stage, title, the validation scalar
     "dynamics": ("dynamics", "world model: open-loop error / copying", WM_RATIOS),
     "contact": ("contact", "contact head: validation AUROC", None),  # every auroc_* scalar
     "policy": ("policy", "DP: sampled-chunk MSE / baseline chunk", DP_RATIOS),
-    "dynamics-patches": ("dynamics", "patch-state world model (DINO-WM, w/o OCE): open-loop error / copying", WM_RATIOS),
+    "dynamics-patches": (
+        "dynamics",
+        "patch-state world model (DINO-WM, w/o OCE): open-loop error / copying",
+        WM_RATIOS,
+    ),
     "policy-patches": ("policy", "DP on patch states (w/o OCE): sampled-chunk MSE / baseline chunk", DP_RATIOS),
     "policy100": ("policy", "DP100: sampled-chunk MSE / baseline chunk", DP_RATIOS),
     "subgoals": ("subgoals", "HECRL* subgoal generator: sampled-subgoal MSE / copying", ["ratio_to_copy"]),
@@ -43,25 +47,55 @@ def write_pipeline_report(root: Path, experiment: str) -> Path:
         table, values = comparison_table(runs)
         lines += ["## Success rate (%), paper criterion", "", table, "![success](success.png)", ""]
         names = [f"{label} / {task}" for label, row in values.items() for task in row]
-        bar_chart("success rate (paper criterion)", names, [v / 100 for row in values.values() for v in row.values()]).save(root / "success.png")
-        lines += ["| run | success | OGBench success | plans | median s / plan | max s / plan | device |", "|---|---|---|---|---|---|---|"]
+        bar_chart(
+            "success rate (paper criterion)", names, [v / 100 for row in values.values() for v in row.values()]
+        ).save(root / "success.png")
+        lines += [
+            "| run | success | OGBench success | plans | median s / plan | max s / plan | device |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for r in runs:
             median = "–" if r.get("plan_seconds_median") is None else f"{r['plan_seconds_median']:.1f}"
             peak = "–" if r.get("plan_seconds_max") is None else f"{r['plan_seconds_max']:.1f}"
-            lines.append(f"| {Path(r['run']).name} | {r['success']:.2f} | {r['success_ogbench']:.2f} | {r['plans']} | {median} | {peak} | {r['device']} |")
-        lines += ["", "## Where the episodes fail", "",
-                  "Medians over episodes: the scored objects' final / initial distance to the goal; a subgoal's observed distance at "
-                  "the end of its tracking / the move it asked for; the plan's imagined / observed target cost. A failed episode is "
-                  "put at `planning` (plan ratio above 0.5), `tracking` (tracking ratio above 1) or `world model` (neither: the "
-                  "imagined and the real states part ways); `policy` for DP alone (worlddp.eval.diagnostics).", "",
-                  diagnostics_table(runs)]
-        lines += [f"![{Path(r['run']).name}]({Path(r['run']).name}/distance.png)" for r in runs if (Path(r["run"]) / "distance.png").exists()]
+            lines.append(
+                f"| {Path(r['run']).name} | {r['success']:.2f} | {r['success_ogbench']:.2f} | {r['plans']} | "
+                f"{median} | {peak} | {r['device']} |"
+            )
+        lines += [
+            "",
+            "## Where the episodes fail",
+            "",
+            "Medians over episodes: the scored objects' final / initial distance to the goal; a subgoal's observed "
+            "distance at "
+            "the end of its tracking / the move it asked for; the plan's imagined / observed target cost. A failed "
+            "episode is "
+            "put at `planning` (plan ratio above 0.5), `tracking` (tracking ratio above 1) or `world model` "
+            "(neither: the "
+            "imagined and the real states part ways); `policy` for DP alone (worlddp.eval.diagnostics).",
+            "",
+            diagnostics_table(runs),
+        ]
+        lines += [
+            f"![{Path(r['run']).name}]({Path(r['run']).name}/distance.png)"
+            for r in runs
+            if (Path(r["run"]) / "distance.png").exists()
+        ]
         lines.append("")
-    cards = {p.parent.name: json.loads(p.read_text()) for p in sorted(root.glob(f"*/{STAGE_CARD}"), key=lambda p: p.stat().st_mtime)}  # run order
+    cards = {
+        p.parent.name: json.loads(p.read_text())
+        for p in sorted(root.glob(f"*/{STAGE_CARD}"), key=lambda p: p.stat().st_mtime)
+    }  # run order
     if cards:
         total = sum(c["seconds"] for c in cards.values())
-        lines += ["## Time per stage", "", "| stage | seconds |", "|---|---|", *[f"| {k} | {c['seconds']:.0f} |" for k, c in cards.items()],
-                  f"| all | {total:.0f} ({total / 60:.1f} min) |", ""]
+        lines += [
+            "## Time per stage",
+            "",
+            "| stage | seconds |",
+            "|---|---|",
+            *[f"| {k} | {c['seconds']:.0f} |" for k, c in cards.items()],
+            f"| all | {total:.0f} ({total / 60:.1f} min) |",
+            "",
+        ]
     lines += ["## Learning curves (validation)", ""]
     for stage, (logged_as, title, names) in CURVES.items():
         series = _curves(root / stage, logged_as, names)
@@ -72,7 +106,11 @@ def write_pipeline_report(root: Path, experiment: str) -> Path:
     for picture in ("oce/oce_masks.png", "evaluate_wm/rollout.png"):
         if (root / picture).exists():
             lines.append(f"![{picture}]({picture})")
-    lines += ["", *[f"- [{gif.parent.name}/{gif.name}]({gif.relative_to(root)})" for gif in sorted(root.glob("eval-*/*.gif"))], ""]
+    lines += [
+        "",
+        *[f"- [{gif.parent.name}/{gif.name}]({gif.relative_to(root)})" for gif in sorted(root.glob("eval-*/*.gif"))],
+        "",
+    ]
     path = root / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -1,17 +1,17 @@
 """The whole WorldDP pipeline as a list of recipe runs in one directory, resumable stage by stage.
 
 collect -> render -> features -> oce -> encode -> dynamics -> contact -> policy -> evaluate_wm ->
-evaluate (WorldDP with each planner, and DP) -> report; on the entity-state track (``states:
-entities``) encode writes entity tokens straight from the play data, with no render, features or oce
-stage. An experiment with a ``table`` section then
-trains the baselines and ablations (patch states, their world model, contact head and DP, DP100,
-HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows (``conf/row/``). Each stage runs its recipe as a user would, with
-``hydra.run.dir`` under the pipeline's directory, and leaves ``stage.json`` with a hash of its settings
-(its own overrides and those of every stage before it) and its wall time. A stage whose ``stage.json``
-has the same hash is skipped; an interrupted one is run again with the same arguments (the recipes
-resume: collection and renders by episode, training from ``last.pt``); one made with other settings is
-refused, so nothing already written is lost. ``device`` (where the models run) is not a setting: a
-pipeline begun on one device can be finished on another.
+evaluate (WorldDP with each planner, and DP) -> report; on the entity-state track (``states: entities``)
+encode writes entity tokens straight from the play data, with no render, features or oce stage. An
+experiment with a ``table`` section then trains the baselines and ablations (patch states, their world
+model, contact head and DP, DP100, HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows
+(``conf/row/``). Each stage runs its recipe as a user would, with ``hydra.run.dir`` under the pipeline's
+directory, and leaves ``stage.json`` with a hash of its settings (its own overrides and those of every
+stage before it) and its wall time. A stage whose ``stage.json`` has the same hash is skipped; an
+interrupted one is run again with the same arguments (the recipes resume: collection and renders by
+episode, training from ``last.pt``); one made with other settings is refused, so nothing already written
+is lost. ``device`` (where the models run) is not a setting: a pipeline begun on one device can be
+finished on another.
 """
 
 from __future__ import annotations
@@ -33,9 +33,25 @@ STAGE_CARD = "stage.json"
 SLOTS_PLACEHOLDER = "{slots}"  # the state cache the models train on (OCE slots or entity tokens), known once encode ran
 PATCHES_PLACEHOLDER = "{patches}"  # the patch-state cache, likewise
 RUNS_PLACEHOLDER = "{runs}"  # the pipeline's directory, where every stage's run is (e.g. {runs}/dynamics)
-DEVICE_KEYS = {"train.py": "train.device", "cache_features.py": "device", "encode.py": "device", "evaluate.py": "device"}
+DEVICE_KEYS = {
+    "train.py": "train.device",
+    "cache_features.py": "device",
+    "encode.py": "device",
+    "evaluate.py": "device",
+}
 STATE_CACHES = {"slots": "oce-", "entities": "entities-"}  # experiment.states -> the name prefix of its cache
-TRAINING = ("oce", "dynamics", "contact", "policy", "dynamics-patches", "contact-patches", "policy-patches", "policy100", "subgoals", "lewm")
+TRAINING = (
+    "oce",
+    "dynamics",
+    "contact",
+    "policy",
+    "dynamics-patches",
+    "contact-patches",
+    "policy-patches",
+    "policy100",
+    "subgoals",
+    "lewm",
+)
 
 
 @dataclass
@@ -103,11 +119,22 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
     for task in [exp.task, *exp.also_evaluate]:
         for suite, suite_overrides in exp.suites.items():
             manifest = suite_manifest(root, task, suite)
-            stages.append(Stage(f"suite-{task}-{suite}", "make_suite.py", [f"task={task}", f"suite={suite}", *suite_overrides, f"out={manifest}"]))
+            stages.append(
+                Stage(
+                    f"suite-{task}-{suite}",
+                    "make_suite.py",
+                    [f"task={task}", f"suite={suite}", *suite_overrides, f"out={manifest}"],
+                )
+            )
             common = [f"task={task}", f"suite={manifest}", trained("policy"), *exp.evaluate]
             for planner in exp.planners:
-                stages.append(Stage(f"eval-{task}-{suite}-worlddp-{planner}", "evaluate.py",
-                                    [*common, "method=worlddp", f"planner={planner}", trained("dynamics"), trained("contact")]))
+                stages.append(
+                    Stage(
+                        f"eval-{task}-{suite}-worlddp-{planner}",
+                        "evaluate.py",
+                        [*common, "method=worlddp", f"planner={planner}", trained("dynamics"), trained("contact")],
+                    )
+                )
             stages.append(Stage(f"eval-{task}-{suite}-dp", "evaluate.py", [*common, "method=dp"]))
     if exp.get("table") is not None:
         if states_of(exp) == "entities":
@@ -119,9 +146,16 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
 def _table_stages(exp: DictConfig, root: Path) -> list[Stage]:
     """The baselines' and ablations' training stages, then one evaluation per row of ``table.rows``."""
     data, rendition, t = root / "data", rendition_of(exp), exp.table
-    on_slots, on_patches = [f"data={data}", f"slots={SLOTS_PLACEHOLDER}"], [f"data={data}", f"slots={PATCHES_PLACEHOLDER}"]
+    on_slots, on_patches = (
+        [f"data={data}", f"slots={SLOTS_PLACEHOLDER}"],
+        [f"data={data}", f"slots={PATCHES_PLACEHOLDER}"],
+    )
     stages = [
-        Stage("patches", "encode.py", [f"data={data}", "states=patches", f"rendition={rendition}", *exp.backbone, *t.patches]),
+        Stage(
+            "patches",
+            "encode.py",
+            [f"data={data}", "states=patches", f"rendition={rendition}", *exp.backbone, *t.patches],
+        ),
         Stage("dynamics-patches", "train.py", ["stage=dynamics", *on_patches, *t.dynamics_patches]),
         Stage("contact-patches", "train.py", ["stage=contact", *on_patches, *t.contact_patches]),
         Stage("policy-patches", "train.py", ["stage=policy", *on_patches, *t.policy_patches]),
@@ -132,8 +166,13 @@ def _table_stages(exp: DictConfig, root: Path) -> list[Stage]:
     for suite in exp.suites:
         manifest = suite_manifest(root, exp.task, suite)
         for row in t.rows:
-            stages.append(Stage(f"eval-{exp.task}-{suite}-{row}", "evaluate.py",
-                                [f"task={exp.task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate]))
+            stages.append(
+                Stage(
+                    f"eval-{exp.task}-{suite}-{row}",
+                    "evaluate.py",
+                    [f"task={exp.task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate],
+                )
+            )
     return stages
 
 
@@ -145,7 +184,9 @@ def suite_manifest(root: Path, task: str, suite: str) -> Path:
 def _cache(root: Path, prefix: str) -> str | None:
     """The state cache ``data/slots/<prefix>*`` a stage of the pipeline wrote, once it exists."""
     directory = root / "data" / SLOT_DIR
-    names = sorted(p.name for p in directory.glob(f"{prefix}*") if (p / SLOT_CARD).exists()) if directory.exists() else []
+    names = (
+        sorted(p.name for p in directory.glob(f"{prefix}*") if (p / SLOT_CARD).exists()) if directory.exists() else []
+    )
     return names[-1] if names else None
 
 
@@ -163,7 +204,11 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
     digest, records, began = "", [], time.perf_counter()
     for k, stage in enumerate(stages, 1):
         run_dir = root / stage.name
-        caches = {SLOTS_PLACEHOLDER: _cache(root, STATE_CACHES[states_of(exp)]), PATCHES_PLACEHOLDER: _cache(root, "patches"), RUNS_PLACEHOLDER: str(root)}
+        caches = {
+            SLOTS_PLACEHOLDER: _cache(root, STATE_CACHES[states_of(exp)]),
+            PATCHES_PLACEHOLDER: _cache(root, "patches"),
+            RUNS_PLACEHOLDER: str(root),
+        }
         command = stage.command(python, run_dir, caches)
         digest = _digest(digest, stage, command)
         card_path = run_dir / STAGE_CARD
@@ -186,7 +231,9 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
         result = subprocess.run(command, capture_output=True, text=True)
         seconds = time.perf_counter() - start
         if result.returncode != 0:
-            raise RuntimeError(f"stage {stage.name} failed after {seconds:.0f} s: {' '.join(command)}\n{result.stderr[-3000:]}")
+            raise RuntimeError(
+                f"stage {stage.name} failed after {seconds:.0f} s: {' '.join(command)}\n{result.stderr[-3000:]}"
+            )
         run_dir.mkdir(parents=True, exist_ok=True)
         card_path.write_text(json.dumps({"hash": digest, "seconds": seconds, "command": command}, indent=1))
         log(f"[{k}/{len(stages)}] {stage.name}: done in {seconds:.0f} s")

@@ -24,7 +24,23 @@ from worlddp.planning.planners import (
 from worlddp.planning.seeds import KeypointSeeds
 
 __all__ = [
-    "PLANNERS", "PlannerConfig", "make_latent_env", "make_planner", "make_seeds", "ObjectCentricCost", "select_targets",
-    "LatentEnv", "planning_start", "INIT_MEANS", "PARTICLES", "PLAN", "PLAN_COST", "SUBGOALS", "CEMPlanner", "MPPIPlanner",
-    "ParticleFilterPlanner", "SamplingPlanner", "KeypointSeeds",
+    "PLANNERS",
+    "PlannerConfig",
+    "make_latent_env",
+    "make_planner",
+    "make_seeds",
+    "ObjectCentricCost",
+    "select_targets",
+    "LatentEnv",
+    "planning_start",
+    "INIT_MEANS",
+    "PARTICLES",
+    "PLAN",
+    "PLAN_COST",
+    "SUBGOALS",
+    "CEMPlanner",
+    "MPPIPlanner",
+    "ParticleFilterPlanner",
+    "SamplingPlanner",
+    "KeypointSeeds",
 ]

@@ -55,7 +55,10 @@ class PlannerConfig:
         if not 1 <= self.top_k <= self.num_candidates:
             raise ValueError(f"planner top_k={self.top_k} must be in 1..num_candidates={self.num_candidates}")
         if self.gap < 1 or self.planning_horizon < 1 or self.optim_steps < 1:
-            raise ValueError(f"planner gap, planning_horizon and optim_steps must be >= 1 (got {self.gap}, {self.planning_horizon}, {self.optim_steps})")
+            raise ValueError(
+                f"planner gap, planning_horizon and optim_steps must be >= 1 (got {self.gap}, "
+                f"{self.planning_horizon}, {self.optim_steps})"
+            )
         if not (math.isfinite(self.sigma) and self.sigma > 0):
             raise ValueError(f"planner.sigma={self.sigma} must be a positive finite number")
         if not 0 < self.anneal <= 1:
@@ -81,40 +84,71 @@ def trained_moves(window: int, n_frames: int, stride: int | None = None) -> tupl
     return window - (n_frames - 1), window - 1
 
 
-def check_time_scale(cfg: PlannerConfig, window: int, n_frames: int, stride: int | None = None, where: str = "the world model") -> None:
+def check_time_scale(
+    cfg: PlannerConfig, window: int, n_frames: int, stride: int | None = None, where: str = "the world model"
+) -> None:
     """Refuse a planner whose moves (``gap``) or imagined span (T x ``gap``) the world model never saw in
     training: a latent action stands for ``gap`` env steps everywhere."""
     longest_move, longest_span = trained_moves(window, n_frames, stride)
     span = cfg.planning_horizon * cfg.gap
     trained = f"dynamics.window={window}, n_frames={n_frames}" + (f", stride={stride}" if stride else "")
     if cfg.gap > longest_move:
-        raise ValueError(f"planner gap={cfg.gap} env steps per latent action, but {where} ({trained}) was trained on moves of at most "
-                         f"{longest_move} steps: lower planner.gap or train on a longer dynamics.window")
+        raise ValueError(
+            f"planner gap={cfg.gap} env steps per latent action, but {where} ({trained}) was trained on moves of at "
+            "most "
+            f"{longest_move} steps: lower planner.gap or train on a longer dynamics.window"
+        )
     if span > longest_span:
-        raise ValueError(f"planner T x gap = {cfg.planning_horizon} x {cfg.gap} = {span} env steps, but {where} ({trained}) was trained on "
-                         f"windows spanning at most {longest_span} steps: lower planner.gap or planner.planning_horizon, or train on a "
-                         f"dynamics.window of at least {span + 1}")
+        raise ValueError(
+            f"planner T x gap = {cfg.planning_horizon} x {cfg.gap} = {span} env steps, but {where} ({trained}) was "
+            "trained on "
+            f"windows spanning at most {longest_span} steps: lower planner.gap or planner.planning_horizon, or train "
+            "on a "
+            f"dynamics.window of at least {span + 1}"
+        )
     if stride is not None and cfg.gap != stride:
-        raise ValueError(f"planner gap={cfg.gap}, but {where} was trained on fixed moves of stride={stride} steps: use planner.gap={stride}")
+        raise ValueError(
+            f"planner gap={cfg.gap}, but {where} was trained on fixed moves of stride={stride} steps: use "
+            f"planner.gap={stride}"
+        )
 
 
 def make_latent_env(
-    cfg: PlannerConfig, dynamics: CDiT, num_objects: int, contact_head=None, contact_input=None,
-    raw_actions: ActionEncoder | None = None, object_tokens: bool = True, prior: LatentPrior | None = None,
+    cfg: PlannerConfig,
+    dynamics: CDiT,
+    num_objects: int,
+    contact_head=None,
+    contact_input=None,
+    raw_actions: ActionEncoder | None = None,
+    object_tokens: bool = True,
+    prior: LatentPrior | None = None,
 ) -> LatentEnv:
     """The latent env with the object-centric cost (contact term only when a head is given); with
     ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps; with ``prior`` its
     latent actions live in the prior's box (``TrainedWorldModel.latent_env`` passes one when ``cfg.prior``)."""
     cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan)
     return LatentEnv(
-        dynamics, num_objects, cost, history=cfg.history, gap=cfg.gap, latent_dim=dynamics.cfg.latent_dim,
-        action_encoder=raw_actions, object_tokens=object_tokens, compile=cfg.compile, bf16=cfg.bf16,
+        dynamics,
+        num_objects,
+        cost,
+        history=cfg.history,
+        gap=cfg.gap,
+        latent_dim=dynamics.cfg.latent_dim,
+        action_encoder=raw_actions,
+        object_tokens=object_tokens,
+        compile=cfg.compile,
+        bf16=cfg.bf16,
         action_prior=prior,
     )
 
 
 def make_planner(cfg: PlannerConfig, env: LatentEnv) -> SamplingPlanner:
-    budget = dict(planning_horizon=cfg.planning_horizon, optim_steps=cfg.optim_steps, num_candidates=cfg.num_candidates, top_k=cfg.top_k)
+    budget = dict(
+        planning_horizon=cfg.planning_horizon,
+        optim_steps=cfg.optim_steps,
+        num_candidates=cfg.num_candidates,
+        top_k=cfg.top_k,
+    )
     if cfg.name == "pf":
         return ParticleFilterPlanner(env, sigma=cfg.sigma, keep_means=cfg.keep_means, anneal=cfg.anneal, **budget)
     if cfg.name == "cem":
@@ -131,9 +165,15 @@ def make_seeds(cfg: PlannerConfig, action_encoder: ActionEncoder, play_chunks=No
         return None
     if cfg.seeds == "play":
         if play_chunks is None:
-            raise ValueError("planner.seeds=play needs the play data's chunks: use seeds=keypoints or none without them")
+            raise ValueError(
+                "planner.seeds=play needs the play data's chunks: use seeds=keypoints or none without them"
+            )
         sequences = play_chunks(cfg.planning_horizon * cfg.gap, PLAY_SEQUENCES)
-        sequences = sequences.reshape(len(sequences), cfg.planning_horizon, cfg.gap, sequences.shape[-1])  # (K, T, gap, 5)
+        sequences = sequences.reshape(
+            len(sequences), cfg.planning_horizon, cfg.gap, sequences.shape[-1]
+        )  # (K, T, gap, 5)
         return PlaySeeds(action_encoder, sequences, num_seeds=cfg.num_candidates)
     reference = None if play_chunks is None else play_chunks(cfg.gap, PLAY_SEQUENCES)
-    return KeypointSeeds(action_encoder, num_seeds=cfg.top_k, horizon=cfg.planning_horizon, gap=cfg.gap, reference=reference)
+    return KeypointSeeds(
+        action_encoder, num_seeds=cfg.top_k, horizon=cfg.planning_horizon, gap=cfg.gap, reference=reference
+    )

@@ -40,7 +40,9 @@ class ObjectCentricCost(nn.Module):
         lambda_plan: weight of the contact term.
     """
 
-    def __init__(self, contact_head: nn.Module | None = None, contact_input: Callable | None = None, lambda_plan: float = 0.1):
+    def __init__(
+        self, contact_head: nn.Module | None = None, contact_input: Callable | None = None, lambda_plan: float = 0.1
+    ):
         super().__init__()
         if contact_head is not None and contact_input is None:
             raise ValueError("a contact head needs its contact_input (slots -> head input)")
@@ -78,7 +80,11 @@ def most_changed_object(start: torch.Tensor, goal: torch.Tensor, scored: Sequenc
 
 
 def select_targets(
-    start: torch.Tensor, goal: torch.Tensor, target: TargetChoice, num_objects: int | None = None, scored: Sequence[int] | None = None,
+    start: torch.Tensor,
+    goal: torch.Tensor,
+    target: TargetChoice,
+    num_objects: int | None = None,
+    scored: Sequence[int] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The cost's ``target_mask`` (..., N) and ``contact_ref`` (..., O) for start/goal states (..., N, d).
 
@@ -97,7 +103,10 @@ def select_targets(
     if target == "image":
         return torch.ones(*lead, n, device=start.device), chosen.fill_(1.0)
     if not object_tokens:
-        raise ValueError(f"target={target!r} needs object slots, but these states have {n} tokens for {num_objects} objects (patches?): use target 'image'")
+        raise ValueError(
+            f"target={target!r} needs object slots, but these states have {n} tokens for {num_objects} objects "
+            "(patches?): use target 'image'"
+        )
     if target == "all":
         chosen.fill_(1.0)
     elif target == "most_changed":
@@ -105,7 +114,9 @@ def select_targets(
     else:
         indices = [target] if isinstance(target, int) else list(target)
         if isinstance(target, str) or not indices or any(not 0 <= i < num_objects for i in indices):
-            raise ValueError(f"target={target!r}: use 'all', 'most_changed', 'image' or object indices in 0..{num_objects - 1}")
+            raise ValueError(
+                f"target={target!r}: use 'all', 'most_changed', 'image' or object indices in 0..{num_objects - 1}"
+            )
         chosen[..., indices] = 1.0
     mask = torch.cat([torch.zeros(*lead, FIRST_OBJECT_SLOT, device=start.device), chosen], dim=-1)  # (..., N)
     distance = (goal - start)[..., FIRST_OBJECT_SLOT:, :].pow(2).sum(-1).masked_fill(chosen == 0, -1.0)  # (..., O)

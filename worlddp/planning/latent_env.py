@@ -142,22 +142,36 @@ class LatentEnv(ModelBasedEnvBase):
         if not 1 <= history <= dynamics.cfg.max_context:
             raise ValueError(f"history={history} must be in 1..{dynamics.cfg.max_context} (the CDiT's context)")
         if object_tokens and dynamics.cfg.num_slots != num_objects + 2:
-            raise ValueError(f"the CDiT has {dynamics.cfg.num_slots} slots but the task has {num_objects} objects (+ robot, background)")
+            raise ValueError(
+                f"the CDiT has {dynamics.cfg.num_slots} slots but the task has {num_objects} objects (+ robot, "
+                "background)"
+            )
         cost = cost if cost is not None else ObjectCentricCost()
         steps, latent = [_cost_module(cost, _PREV_COST)], "action"
         if action_encoder is not None:
-            steps.append(TensorDictModule(_EncodeChunk(action_encoder, int(gap)), in_keys=["action"], out_keys=[_LATENT]))
+            steps.append(
+                TensorDictModule(_EncodeChunk(action_encoder, int(gap)), in_keys=["action"], out_keys=[_LATENT])
+            )
             latent = _LATENT
-        steps.append(TensorDictModule(_DynamicsStep(dynamics, float(gap), compile, bf16), in_keys=[HISTORY, latent], out_keys=[HISTORY]))
+        steps.append(
+            TensorDictModule(
+                _DynamicsStep(dynamics, float(gap), compile, bf16), in_keys=[HISTORY, latent], out_keys=[HISTORY]
+            )
+        )
         if cost.uses_contact:
             steps.append(TensorDictModule(_ContactUpdate(cost), in_keys=[HISTORY, CONTACT_MAX], out_keys=[CONTACT_MAX]))
-        steps += [_cost_module(cost, COST), TensorDictModule(_Difference(), in_keys=[_PREV_COST, COST], out_keys=["reward"])]
+        steps += [
+            _cost_module(cost, COST),
+            TensorDictModule(_Difference(), in_keys=[_PREV_COST, COST], out_keys=["reward"]),
+        ]
         if device is None:
             device = next((p.device for p in dynamics.parameters()), torch.device("cpu"))
         super().__init__(TensorDictSequential(*steps), device=device, batch_size=torch.Size([]))
         self.cost = cost
         if action_prior is not None and action_encoder is not None:
-            raise ValueError("a latent-action prior needs latent actions: the env takes raw chunks (action_encoder given)")
+            raise ValueError(
+                "a latent-action prior needs latent actions: the env takes raw chunks (action_encoder given)"
+            )
         self.action_prior = None if action_prior is None else action_prior.to(self.device)
         n, d = dynamics.cfg.num_slots, dynamics.cfg.slot_dim
         self.observation_spec = Composite(
@@ -205,7 +219,9 @@ class LatentEnv(ModelBasedEnvBase):
         return out
 
 
-def planning_start(slots: torch.Tensor, goal: torch.Tensor, target_mask: torch.Tensor, contact_ref: torch.Tensor) -> TensorDict:
+def planning_start(
+    slots: torch.Tensor, goal: torch.Tensor, target_mask: torch.Tensor, contact_ref: torch.Tensor
+) -> TensorDict:
     """The tensordict a planner starts from: current slots (B, H, N, d) and the goal description.
     The contact maximum starts at zero; ``cost`` is filled by the first imagined step."""
     batch = slots.shape[:-3]

@@ -67,8 +67,14 @@ class TrainedWorldModel:
         self.check_time_scale(planner)
         prior = self.latent_prior(planner.gap) if planner.prior and not raw_actions else None
         return make_latent_env(
-            planner, self.model.dynamics, len(get_task(self.task).objects), self.contact_head, self.contact_input,
-            raw_actions=self.model.encoder if raw_actions else None, object_tokens=self.object_tokens, prior=prior,
+            planner,
+            self.model.dynamics,
+            len(get_task(self.task).objects),
+            self.contact_head,
+            self.contact_input,
+            raw_actions=self.model.encoder if raw_actions else None,
+            object_tokens=self.object_tokens,
+            prior=prior,
         )
 
     def seeds(self, planner: PlannerConfig) -> KeypointSeeds | PlaySeeds | None:
@@ -77,6 +83,3 @@ class TrainedWorldModel:
 
 
 PRIOR_SEED = 0  # the play chunks a prior is made from
-
-
-

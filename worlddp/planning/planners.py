@@ -36,7 +36,9 @@ PARTICLES = "particles"  # (M, T, A): the particle filter's final particles, bes
 def take(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """Candidates of x (*B, K, ...) at index (*B, k) -> (*B, k, ...)."""
     lead = index.dim()
-    return x.gather(lead - 1, index.reshape(*index.shape, *[1] * (x.dim() - lead)).expand(*index.shape, *x.shape[lead:]))
+    return x.gather(
+        lead - 1, index.reshape(*index.shape, *[1] * (x.dim() - lead)).expand(*index.shape, *x.shape[lead:])
+    )
 
 
 class _ActionSequence:
@@ -85,7 +87,9 @@ class SamplingPlanner(MPCPlannerBase):
             tensordict=expanded,
             break_when_any_done=False,
         )
-        rewards = _mask_post_done_reward(rollout, self.reward_key, _planning_done_keys(self.env), time_dim=-2)  # (*B, K, T, 1)
+        rewards = _mask_post_done_reward(
+            rollout, self.reward_key, _planning_done_keys(self.env), time_dim=-2
+        )  # (*B, K, T, 1)
         return rewards.sum(-2).squeeze(-1), rollout
 
     def prior_moments(self, shape: tuple[int, ...]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -106,7 +110,9 @@ class SamplingPlanner(MPCPlannerBase):
         with torch.no_grad():
             return self.search(tensordict)
 
-    def forward(self, tensordict: TensorDictBase, tensordict_out: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+    def forward(
+        self, tensordict: TensorDictBase, tensordict_out: TensorDictBase | None = None, **kwargs
+    ) -> TensorDictBase:
         outputs = self._search(tensordict)
         tensordict_out = tensordict if tensordict_out is None else tensordict_out
         tensordict_out.set(self.action_key, self.action_spec.project(outputs[PLAN][..., 0, :]))
@@ -161,8 +167,15 @@ class ParticleFilterPlanner(SamplingPlanner):
         if not (math.isfinite(sigma) and sigma > 0):
             raise ValueError(f"sigma={sigma} must be a positive finite number (the particles' sampling std)")
         if not 0 < anneal <= 1:
-            raise ValueError(f"anneal={anneal} must be in (0, 1]: the last iteration's sigma as a fraction of the first")
-        self.sigma, self.keep_means, self.init_means_key, self.anneal = float(sigma), keep_means, init_means_key, float(anneal)
+            raise ValueError(
+                f"anneal={anneal} must be in (0, 1]: the last iteration's sigma as a fraction of the first"
+            )
+        self.sigma, self.keep_means, self.init_means_key, self.anneal = (
+            float(sigma),
+            keep_means,
+            init_means_key,
+            float(anneal),
+        )
         self.in_keys = [*self.in_keys, init_means_key]
         self.out_keys = [*self.out_keys, PARTICLES]
 
@@ -171,7 +184,8 @@ class ParticleFilterPlanner(SamplingPlanner):
         if seeds is not None:
             if seeds.shape[-2:] != (self.planning_horizon, *self.action_spec.shape):
                 raise ValueError(
-                    f"{self.init_means_key}: seeds of shape {tuple(seeds.shape)} do not match (..., M, T={self.planning_horizon}, "
+                    f"{self.init_means_key}: seeds of shape {tuple(seeds.shape)} do not match (..., M, "
+                    f"T={self.planning_horizon}, "
                     f"A={self.action_spec.shape[-1]})"
                 )
             return seeds
@@ -203,7 +217,10 @@ class CEMPlanner(SamplingPlanner):
 
     def __init__(self, env, planning_horizon, optim_steps, num_candidates, top_k, **kwargs):
         if top_k < 2:
-            raise ValueError(f"top_k={top_k}: {type(self).__name__} refits a std to its elites and needs at least 2 (one elite's std is NaN)")
+            raise ValueError(
+                f"top_k={top_k}: {type(self).__name__} refits a std to its elites and needs at least 2 (one elite's "
+                "std is NaN)"
+            )
         super().__init__(env, planning_horizon, optim_steps, num_candidates, top_k, **kwargs)
 
     def search(self, tensordict):
@@ -229,7 +246,17 @@ class MPPIPlanner(CEMPlanner):
     (default) the advantage is the elites' return standardised over the elites, so the temperature does
     not depend on the scale of the reward (TorchRL's: the raw return, ``standardize=False``)."""
 
-    def __init__(self, env, planning_horizon, optim_steps, num_candidates, top_k, temperature: float = 0.5, standardize: bool = True, **kwargs):
+    def __init__(
+        self,
+        env,
+        planning_horizon,
+        optim_steps,
+        num_candidates,
+        top_k,
+        temperature: float = 0.5,
+        standardize: bool = True,
+        **kwargs,
+    ):
         super().__init__(env, planning_horizon, optim_steps, num_candidates, top_k, **kwargs)
         self.temperature, self.standardize = float(temperature), standardize
 
@@ -237,7 +264,9 @@ class MPPIPlanner(CEMPlanner):
         elites = take(candidates, top)
         advantage = returns.gather(-1, top)  # (*B, k)
         if self.standardize:
-            advantage = (advantage - advantage.mean(-1, keepdim=True)) / advantage.std(-1, keepdim=True).clamp(min=1e-12)
+            advantage = (advantage - advantage.mean(-1, keepdim=True)) / advantage.std(-1, keepdim=True).clamp(
+                min=1e-12
+            )
         logits = self.temperature * advantage
         weights = torch.softmax(logits, dim=-1)[..., None, None]  # (*B, k, 1, 1)
         mean = (weights * elites).sum(-3, keepdim=True)

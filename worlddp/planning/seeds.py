@@ -32,24 +32,38 @@ POSITION_PER_UNIT = 0.05
 def latin_hypercube(n: int, low: torch.Tensor, high: torch.Tensor, batch: tuple[int, ...] = ()) -> torch.Tensor:
     """n points (*batch, n, D) in the box, one in each of the n strata of every axis."""
     d = low.shape[-1]
-    strata = torch.argsort(torch.rand(*batch, d, n, device=low.device), dim=-1).transpose(-1, -2).float()  # (*batch, n, D)
+    strata = (
+        torch.argsort(torch.rand(*batch, d, n, device=low.device), dim=-1).transpose(-1, -2).float()
+    )  # (*batch, n, D)
     return low + (strata + torch.rand(*batch, n, d, device=low.device)) / n * (high - low)
 
 
 class KeypointSeeds(nn.Module):
     """``forward(ee_pos (*B, 3)) -> (*B, num_seeds, horizon, latent_dim)`` initial particle means."""
 
-    def __init__(self, action_encoder: ActionEncoder, num_seeds: int, horizon: int, gap: int, workspace=WORKSPACE,
-                 reference: torch.Tensor | None = None):
+    def __init__(
+        self,
+        action_encoder: ActionEncoder,
+        num_seeds: int,
+        horizon: int,
+        gap: int,
+        workspace=WORKSPACE,
+        reference: torch.Tensor | None = None,
+    ):
         super().__init__()
         if gap > action_encoder.cfg.max_len:
-            raise ValueError(f"gap={gap} env steps per latent action exceeds the action encoder's max_len={action_encoder.cfg.max_len}")
+            raise ValueError(
+                f"gap={gap} env steps per latent action exceeds the action encoder's "
+                f"max_len={action_encoder.cfg.max_len}"
+            )
         if reference is not None and reference.shape[-2:] != (gap, 5):
             raise ValueError(f"reference chunks of shape {tuple(reference.shape)} must be (K, gap={gap}, 5)")
         self.encoder, self.num_seeds, self.horizon, self.gap = action_encoder, num_seeds, horizon, gap
         self.register_buffer("low", torch.tensor(workspace[0]))
         self.register_buffer("high", torch.tensor(workspace[1]))
-        self.register_buffer("reference", None if reference is None else reference[..., 3:].clone())  # (K, gap, 2): yaw, gripper
+        self.register_buffer(
+            "reference", None if reference is None else reference[..., 3:].clone()
+        )  # (K, gap, 2): yaw, gripper
 
     def raw_chunks(self, ee_pos: torch.Tensor) -> torch.Tensor:
         """The raw action chunks (*B, M, T, gap, 5) of the seed paths."""
@@ -63,7 +77,9 @@ class KeypointSeeds(nn.Module):
             drawn = torch.randint(len(self.reference), (*batch, m, t), device=dev)
             return torch.cat([move, self.reference[drawn]], dim=-1)  # yaw and gripper of real chunks
         yaw = (2 * torch.rand(*batch, m, t, 1, 1, device=dev) - 1).expand(*batch, m, t, self.gap, 1)
-        grip = torch.where(torch.rand(*batch, m, t, 1, 1, device=dev) < 0.5, -1.0, 1.0).expand(*batch, m, t, self.gap, 1)
+        grip = torch.where(torch.rand(*batch, m, t, 1, 1, device=dev) < 0.5, -1.0, 1.0).expand(
+            *batch, m, t, self.gap, 1
+        )
         return torch.cat([move, yaw, grip], dim=-1)
 
     def forward(self, ee_pos: torch.Tensor) -> torch.Tensor:
@@ -84,7 +100,10 @@ class PlaySeeds(nn.Module):
         super().__init__()
         k, t, gap, _ = sequences.shape
         if gap > action_encoder.cfg.max_len:
-            raise ValueError(f"gap={gap} env steps per latent action exceeds the action encoder's max_len={action_encoder.cfg.max_len}")
+            raise ValueError(
+                f"gap={gap} env steps per latent action exceeds the action encoder's "
+                f"max_len={action_encoder.cfg.max_len}"
+            )
         self.num_seeds, self.horizon, self.gap = num_seeds, t, gap
         flat = sequences.reshape(k * t, gap, sequences.shape[-1])  # (K T, gap, 5)
         lengths = torch.full((flat.shape[0],), gap, dtype=torch.long, device=flat.device)

@@ -36,18 +36,25 @@ from worlddp.policy.keys import (
 
 class ChunkExecutor(TensorDictModuleBase):
     """Args:
-        policy: a trained ``DiffusionPolicy`` (sampled with its EMA weights).
-        encoder: observations -> states (the OCE the policy was trained on, or its cache's encoder); it
-            reads the keys ``encoder_keys`` names (images, or entity features).
-        replan_every: actions played from each chunk before the next is sampled (<= the horizon).
-        goal_key: where the goal slots come from. ``None``: the env's goal image, encoded at the
-            first step of each episode; a key (e.g. a planner's current subgoal): read at each sampling.
-        inference_steps: DDIM steps (default: the policy's).
-        compile: sample through ``torch.compile`` of the denoiser.
+    policy: a trained ``DiffusionPolicy`` (sampled with its EMA weights).
+    encoder: observations -> states (the OCE the policy was trained on, or its cache's encoder); it
+        reads the keys ``encoder_keys`` names (images, or entity features).
+    replan_every: actions played from each chunk before the next is sampled (<= the horizon).
+    goal_key: where the goal slots come from. ``None``: the env's goal image, encoded at the
+        first step of each episode; a key (e.g. a planner's current subgoal): read at each sampling.
+    inference_steps: DDIM steps (default: the policy's).
+    compile: sample through ``torch.compile`` of the denoiser.
     """
 
-    def __init__(self, policy: DiffusionPolicy, encoder: StateEncoder, replan_every: int | None = None, goal_key=None, inference_steps=None,
-                 compile: bool = False):
+    def __init__(
+        self,
+        policy: DiffusionPolicy,
+        encoder: StateEncoder,
+        replan_every: int | None = None,
+        goal_key=None,
+        inference_steps=None,
+        compile: bool = False,
+    ):
         super().__init__()
         horizon = policy.cfg.horizon
         self.replan_every = horizon if replan_every is None else int(replan_every)
@@ -62,7 +69,17 @@ class ChunkExecutor(TensorDictModuleBase):
     def _set_keys(self) -> None:
         goal_in = [self.goal_observation_key] if self.goal_key is None else [self.goal_key]
         signal = [] if self.resample_key is None else [self.resample_key]
-        self.in_keys = [self.observation_key, keys.EE_POS, keys.EE_VEL, IS_INIT, CHUNK, STEP, GOAL_SLOTS, *goal_in, *signal]
+        self.in_keys = [
+            self.observation_key,
+            keys.EE_POS,
+            keys.EE_VEL,
+            IS_INIT,
+            CHUNK,
+            STEP,
+            GOAL_SLOTS,
+            *goal_in,
+            *signal,
+        ]
         self.out_keys = [dk.ACTION, CHUNK, STEP, GOAL_SLOTS]
 
     def primer(self) -> TensorDictPrimer:
@@ -106,7 +123,9 @@ class ChunkExecutor(TensorDictModuleBase):
             return current, tensordict.get(self.goal_observation_key)
         if self.goal_key is not None or not is_init.any():
             return self.encoder(current), None
-        return self.encoder(torch.stack([current, tensordict.get(self.goal_observation_key)])).unbind(0)  # both frames, one call
+        return self.encoder(torch.stack([current, tensordict.get(self.goal_observation_key)])).unbind(
+            0
+        )  # both frames, one call
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -121,8 +140,10 @@ class ChunkExecutor(TensorDictModuleBase):
                 goal = torch.where(is_init[..., None], fresh_goal, goal)
             lead = due.shape[:-1]
             context = policy_context(
-                current.reshape(-1, *goal.shape[-2:]), goal.reshape(-1, *goal.shape[-2:]),
-                tensordict.get(keys.EE_POS).reshape(-1, 3), tensordict.get(keys.EE_VEL).reshape(-1, 3),
+                current.reshape(-1, *goal.shape[-2:]),
+                goal.reshape(-1, *goal.shape[-2:]),
+                tensordict.get(keys.EE_POS).reshape(-1, 3),
+                tensordict.get(keys.EE_VEL).reshape(-1, 3),
             )
             sampled = self.policy.sample(context, self.inference_steps).reshape(*lead, *chunk.shape[-2:])
             chunk = torch.where(due[..., None], sampled, chunk)

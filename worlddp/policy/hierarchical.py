@@ -1,14 +1,15 @@
 """``HierarchicalPolicy``: WorldDP as one TorchRL policy (paper Algorithm 1 and "Hierarchical Execution").
 
-At its head an ``ObservationEncoder`` encodes the observation once per step, where a level needs it
-(and the goal at an episode's first step). When the current plan's subgoals are used up, the
-``SubgoalScheduler`` plans from those states with the configured planner on the latent env towards the goal slots (for the objects of the current
-stage) and keeps the best particle's imagined frames as subgoals. Each subgoal is tracked by the
-diffusion-policy ``ChunkExecutor`` for ``steps_per_subgoal`` env steps, then the next one; after the
-last, the next stage is planned from a fresh observation (cube-triple: one cube per stage; scene-
-composite: buttons, then drawer and window; the stages cycle, an MPC loop). All state lives in the
-tensordict (``primer()``), so the policy runs under ``env.rollout`` and TorchRL collectors. The subgoal
-source is swappable: ``GeneratedSubgoals`` (a diffusion model proposing one subgoal at a time) is HECRL*.
+At its head an ``ObservationEncoder`` encodes the observation once per step, where a level needs it (and
+the goal at an episode's first step). When the current plan's subgoals are used up, the
+``SubgoalScheduler`` plans from those states with the configured planner on the latent env towards the
+goal slots (for the objects of the current stage) and keeps the best particle's imagined frames as
+subgoals. Each subgoal is tracked by the diffusion-policy ``ChunkExecutor`` for ``steps_per_subgoal``
+env steps, then the next one; after the last, the next stage is planned from a fresh observation
+(cube-triple: one cube per stage; scene-composite: buttons, then drawer and window; the stages cycle, an MPC
+loop). All state lives in the tensordict (``primer()``), so the policy runs under ``env.rollout`` and
+TorchRL collectors. The subgoal source is swappable: ``GeneratedSubgoals`` (a diffusion model proposing
+one subgoal at a time) is HECRL*.
 """
 
 from __future__ import annotations
@@ -97,11 +98,19 @@ class PlannedSubgoals(nn.Module):
         skip_placed: stages whose target objects are already placed are skipped (cube-triple).
     """
 
-    def __init__(self, planner: SamplingPlanner, stages: list, seeds: KeypointSeeds | None = None, num_objects: int | None = None,
-                 skip_placed: bool = False):
+    def __init__(
+        self,
+        planner: SamplingPlanner,
+        stages: list,
+        seeds: KeypointSeeds | None = None,
+        num_objects: int | None = None,
+        skip_placed: bool = False,
+    ):
         super().__init__()
         if planner.env.observation_spec["slot_history"].shape[0] != 1:
-            raise ValueError("the hierarchical policy plans from the current frame only: build the latent env with history=1")
+            raise ValueError(
+                "the hierarchical policy plans from the current frame only: build the latent env with history=1"
+            )
         if not stages:
             raise ValueError("stages must list at least one target")
         self.planner, self.seeds, self.stages, self.num_objects = planner, seeds, list(stages), num_objects
@@ -121,14 +130,19 @@ class PlannedSubgoals(nn.Module):
                 return stage + offset
         return stage
 
-    def forward(self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(
+        self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Subgoals (R, T, N, d), target masks (R, N) and the stages planned for (R,) of R rows at their
         next stages (R,), with the episode's chosen object (R,) and start distances (R, O)."""
         stage = stage.clone()
         if self.skip_placed:
             for i in range(len(slots)):
                 stage[i] = self._next_unplaced(int(stage[i]), slots[i], goal[i], int(chosen[i]), start_distance[i])
-        targets = [select_targets(slots[i], goal[i], self._target(int(stage[i]), int(chosen[i])), self.num_objects) for i in range(len(slots))]
+        targets = [
+            select_targets(slots[i], goal[i], self._target(int(stage[i]), int(chosen[i])), self.num_objects)
+            for i in range(len(slots))
+        ]
         mask, ref = torch.stack([t[0] for t in targets]), torch.stack([t[1] for t in targets])
         start = planning_start(slots[:, None], goal, mask, ref)
         if self.seeds is not None:
@@ -146,7 +160,9 @@ class GeneratedSubgoals(nn.Module):
         super().__init__()
         self.generator, self.inference_steps = generator.eval(), inference_steps
 
-    def forward(self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(
+        self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         subgoal = self.generator.sample(policy_context(slots, goal, ee_pos, ee_vel), self.inference_steps)  # (R, N, d)
         return subgoal[:, None], torch.ones(slots.shape[:-1], device=slots.device), stage
 
@@ -170,19 +186,58 @@ class SubgoalScheduler(TensorDictModuleBase):
         scored: the objects "most_changed" may choose (default: all).
     """
 
-    def __init__(self, source: nn.Module, encoder: nn.Module, steps_per_subgoal: int, behind_ratio: float | None = None,
-                 scored: list[int] | None = None):
+    def __init__(
+        self,
+        source: nn.Module,
+        encoder: nn.Module,
+        steps_per_subgoal: int,
+        behind_ratio: float | None = None,
+        scored: list[int] | None = None,
+    ):
         super().__init__()
         if steps_per_subgoal < 1:
             raise ValueError(f"steps_per_subgoal={steps_per_subgoal} must be >= 1")
         if behind_ratio is not None and not behind_ratio > 0:
             raise ValueError(f"behind_ratio={behind_ratio} must be > 0 (or null: never replan early)")
         self.source, self.encoder = source, encoder.eval()
-        self.steps_per_subgoal, self.horizon, self.behind_ratio, self.scored = int(steps_per_subgoal), source.horizon, behind_ratio, scored
-        self.in_keys = [OBSERVED, OBSERVED_GOAL, keys.EE_POS, keys.EE_VEL, IS_INIT, PLANNED, PLAN_START, INDEX, COUNT, STAGE, GOAL,
-                        CHOSEN, START_DISTANCE, TARGET]
-        self.out_keys = [PLANNED, PLAN_START, SUBGOAL, INDEX, COUNT, STAGE, GOAL, CHOSEN, START_DISTANCE, TARGET, PLAN_SECONDS, TRACKING,
-                         PLAN_RATIO, NEW_SUBGOAL]
+        self.steps_per_subgoal, self.horizon, self.behind_ratio, self.scored = (
+            int(steps_per_subgoal),
+            source.horizon,
+            behind_ratio,
+            scored,
+        )
+        self.in_keys = [
+            OBSERVED,
+            OBSERVED_GOAL,
+            keys.EE_POS,
+            keys.EE_VEL,
+            IS_INIT,
+            PLANNED,
+            PLAN_START,
+            INDEX,
+            COUNT,
+            STAGE,
+            GOAL,
+            CHOSEN,
+            START_DISTANCE,
+            TARGET,
+        ]
+        self.out_keys = [
+            PLANNED,
+            PLAN_START,
+            SUBGOAL,
+            INDEX,
+            COUNT,
+            STAGE,
+            GOAL,
+            CHOSEN,
+            START_DISTANCE,
+            TARGET,
+            PLAN_SECONDS,
+            TRACKING,
+            PLAN_RATIO,
+            NEW_SUBGOAL,
+        ]
 
     @staticmethod
     def needs_observation(flat) -> torch.Tensor:
@@ -193,10 +248,19 @@ class SubgoalScheduler(TensorDictModuleBase):
         n, d = self.encoder.slot_shape
         long = dict(dtype=torch.int64)
         return {
-            PLANNED: Unbounded((self.horizon, n, d)), PLAN_START: Unbounded((n, d)), SUBGOAL: Unbounded((n, d)), GOAL: Unbounded((n, d)),
-            INDEX: Unbounded((1,), **long), COUNT: Unbounded((1,), **long), STAGE: Unbounded((1,), **long), CHOSEN: Unbounded((1,), **long),
-            START_DISTANCE: Unbounded((n - FIRST_OBJECT_SLOT,)), PLAN_SECONDS: Unbounded((1,)), TARGET: Unbounded((n,)),
-            TRACKING: Unbounded((2,)), PLAN_RATIO: Unbounded((1,)),
+            PLANNED: Unbounded((self.horizon, n, d)),
+            PLAN_START: Unbounded((n, d)),
+            SUBGOAL: Unbounded((n, d)),
+            GOAL: Unbounded((n, d)),
+            INDEX: Unbounded((1,), **long),
+            COUNT: Unbounded((1,), **long),
+            STAGE: Unbounded((1,), **long),
+            CHOSEN: Unbounded((1,), **long),
+            START_DISTANCE: Unbounded((n - FIRST_OBJECT_SLOT,)),
+            PLAN_SECONDS: Unbounded((1,)),
+            TARGET: Unbounded((n,)),
+            TRACKING: Unbounded((2,)),
+            PLAN_RATIO: Unbounded((1,)),
         }
 
     @staticmethod
@@ -212,8 +276,18 @@ class SubgoalScheduler(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         flat = flat_reader(tensordict)
         init = flat(IS_INIT).squeeze(-1)
-        planned, plan_start, goal, target = flat(PLANNED).clone(), flat(PLAN_START).clone(), flat(GOAL).clone(), flat(TARGET).clone()
-        index, count, stage, chosen = flat(INDEX).clone(), flat(COUNT).clone(), flat(STAGE).clone(), flat(CHOSEN).clone()
+        planned, plan_start, goal, target = (
+            flat(PLANNED).clone(),
+            flat(PLAN_START).clone(),
+            flat(GOAL).clone(),
+            flat(TARGET).clone(),
+        )
+        index, count, stage, chosen = (
+            flat(INDEX).clone(),
+            flat(COUNT).clone(),
+            flat(STAGE).clone(),
+            flat(CHOSEN).clone(),
+        )
         start_distance = flat(START_DISTANCE).clone()
         rows_all = torch.arange(len(init), device=goal.device)
         tracking = torch.zeros(len(init), 2, device=goal.device)
@@ -227,16 +301,26 @@ class SubgoalScheduler(TensorDictModuleBase):
             index[init], count[init], stage[init] = self.horizon, 0, 0
         ended = observe & ~init
         if ended.any():
-            tracking[ended] = self._tracking(slots[ended], planned[ended], plan_start[ended], index[ended].squeeze(-1) - 1)
+            tracking[ended] = self._tracking(
+                slots[ended], planned[ended], plan_start[ended], index[ended].squeeze(-1) - 1
+            )
             if self.behind_ratio is not None:
                 behind = tracking[:, 0] > self.behind_ratio * tracking[:, 1]
                 index[ended & behind] = self.horizon  # replan from this observation
-        seconds, plan_ratio = torch.zeros(len(init), 1, device=goal.device), torch.zeros(len(init), 1, device=goal.device)
+        seconds, plan_ratio = (
+            torch.zeros(len(init), 1, device=goal.device),
+            torch.zeros(len(init), 1, device=goal.device),
+        )
         need = index.squeeze(-1) >= self.horizon
         if need.any():
             rows = need.nonzero().squeeze(-1)
             planned[rows], target[rows], planned_stage = self.source(
-                slots[rows], goal[rows], stage[rows].squeeze(-1), flat(keys.EE_POS)[rows], flat(keys.EE_VEL)[rows], chosen[rows].squeeze(-1),
+                slots[rows],
+                goal[rows],
+                stage[rows].squeeze(-1),
+                flat(keys.EE_POS)[rows],
+                flat(keys.EE_VEL)[rows],
+                chosen[rows].squeeze(-1),
                 start_distance[rows],
             )
             if hasattr(self.encoder, "project"):  # states the encoder knows to be impossible are put right
@@ -246,13 +330,31 @@ class SubgoalScheduler(TensorDictModuleBase):
             plan_ratio[rows] = object_slot_cost(planned[rows, -1], goal[rows], target[rows]) / observed
             plan_start[rows], index[rows], count[rows], stage[rows] = slots[rows], 0, 0, planned_stage.unsqueeze(-1) + 1
         current = planned[rows_all, index.squeeze(-1)]  # (B, N, d)
-        new_subgoal = count == 0  # (B, 1): tracking of the current subgoal starts now (the executor samples a new chunk)
+        new_subgoal = (
+            count == 0
+        )  # (B, 1): tracking of the current subgoal starts now (the executor samples a new chunk)
         count = count + 1
         advance = count >= self.steps_per_subgoal
         index, count = torch.where(advance, index + 1, index), torch.where(advance, torch.zeros_like(count), count)
-        write_flat(tensordict, {PLANNED: planned, PLAN_START: plan_start, SUBGOAL: current, INDEX: index, COUNT: count, STAGE: stage,
-                                GOAL: goal, CHOSEN: chosen, START_DISTANCE: start_distance, TARGET: target, PLAN_SECONDS: seconds,
-                                TRACKING: tracking, PLAN_RATIO: plan_ratio, NEW_SUBGOAL: new_subgoal})
+        write_flat(
+            tensordict,
+            {
+                PLANNED: planned,
+                PLAN_START: plan_start,
+                SUBGOAL: current,
+                INDEX: index,
+                COUNT: count,
+                STAGE: stage,
+                GOAL: goal,
+                CHOSEN: chosen,
+                START_DISTANCE: start_distance,
+                TARGET: target,
+                PLAN_SECONDS: seconds,
+                TRACKING: tracking,
+                PLAN_RATIO: plan_ratio,
+                NEW_SUBGOAL: new_subgoal,
+            },
+        )
         return tensordict
 
 
@@ -280,7 +382,7 @@ class ObservationEncoder(TensorDictModuleBase):
         observed_goal = torch.zeros_like(observed)
         if need.any():
             states = self.encoder(torch.cat([current[need], goal[init]]))  # (needed + init, N, d): one call
-            observed[need], observed_goal[init] = states[: int(need.sum())], states[int(need.sum()):]
+            observed[need], observed_goal[init] = states[: int(need.sum())], states[int(need.sum()) :]
         write_flat(tensordict, {OBSERVED: observed, OBSERVED_GOAL: observed_goal})
         return tensordict
 
@@ -293,7 +395,9 @@ class HierarchicalPolicy(TensorDictSequential):
         if executor.goal_key != SUBGOAL:
             raise ValueError(f"the executor must track the scheduler's subgoal: build it with goal_key={SUBGOAL}")
         if scheduler.encoder is not executor.encoder:
-            raise ValueError("the scheduler and the executor must share one state encoder: the policy's head encodes for both")
+            raise ValueError(
+                "the scheduler and the executor must share one state encoder: the policy's head encodes for both"
+            )
         executor.read_observed(NEW_SUBGOAL)
         head = ObservationEncoder(scheduler.encoder, [scheduler, executor])
         super().__init__(head, scheduler, executor)

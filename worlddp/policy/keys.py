@@ -20,13 +20,19 @@ STAGE = ("hl", "stage")  # (1,): the stage of the next plan (taken mod the numbe
 GOAL = ("hl", "goal_slots")  # (N, d): the final goal, encoded at the first step
 CHOSEN = ("hl", "chosen_object")  # (1,): "most_changed" resolved once per episode, from its start and goal frames
 START_DISTANCE = ("hl", "start_distance")  # (O,): each object slot's distance to the goal at the episode's start
-PLAN_SECONDS = ("hl", "plan_seconds")  # (1,): wall time of the plan made at this step (0: none; the head's encoding apart)
+PLAN_SECONDS = (
+    "hl",
+    "plan_seconds",
+)  # (1,): wall time of the plan made at this step (0: none; the head's encoding apart)
 TARGET = ("hl", "target_mask")  # (N,): the slots the last plan's cost looked at
 TRACKING = ("hl", "tracking")  # (2,): at the step a subgoal's tracking ended, (observed slots' distance to it,
 #                                the distance of the move it asked for); zeros elsewhere
 PLAN_RATIO = ("hl", "plan_ratio")  # (1,): at a planning step, the plan's last imagined frame's target-slot cost / the
 #                                    observed frame's (below 1: the plan nears the goal in imagination); 0 elsewhere
-NEW_SUBGOAL = ("hl", "new_subgoal")  # (1,): True at the step a subgoal starts being tracked (the executor samples a new chunk)
+NEW_SUBGOAL = (
+    "hl",
+    "new_subgoal",
+)  # (1,): True at the step a subgoal starts being tracked (the executor samples a new chunk)
 
 OBSERVED = ("obs", "slots")  # (N, d): the current observation's states, where this step needed them (zeros elsewhere)
 OBSERVED_GOAL = ("obs", "goal_slots")  # (N, d): the goal observation's states, at an episode's first step

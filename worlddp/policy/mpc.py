@@ -41,17 +41,25 @@ GOAL = ("mpc", "goal")  # (N, d): the goal state, encoded at the first step
 
 class RecedingChunkMPC(TensorDictModuleBase):
     """Args:
-        planner: a ``SamplingPlanner`` on a raw-chunk latent env (actions of size ``chunk`` x 5).
-        encoder: images -> states (slots, patches, or LeWM's embedding).
-        target: the cost's target (``select_targets``; "image" for states without object slots).
-        execute: chunks played from each plan (<= the planner's horizon).
-        budget: chunks in all per episode (None: replan until the episode ends).
-        seeds: optional keypoint seeds (the particle filter), used as raw chunks.
-        num_objects: the task's objects (the contact reference's size).
+    planner: a ``SamplingPlanner`` on a raw-chunk latent env (actions of size ``chunk`` x 5).
+    encoder: images -> states (slots, patches, or LeWM's embedding).
+    target: the cost's target (``select_targets``; "image" for states without object slots).
+    execute: chunks played from each plan (<= the planner's horizon).
+    budget: chunks in all per episode (None: replan until the episode ends).
+    seeds: optional keypoint seeds (the particle filter), used as raw chunks.
+    num_objects: the task's objects (the contact reference's size).
     """
 
-    def __init__(self, planner: SamplingPlanner, encoder: nn.Module, target="all", execute: int = 2, budget: int | None = None,
-                 seeds: KeypointSeeds | None = None, num_objects: int | None = None):
+    def __init__(
+        self,
+        planner: SamplingPlanner,
+        encoder: nn.Module,
+        target="all",
+        execute: int = 2,
+        budget: int | None = None,
+        seeds: KeypointSeeds | None = None,
+        num_objects: int | None = None,
+    ):
         super().__init__()
         self.horizon = planner.planning_horizon
         self.chunk = planner.action_spec.shape[-1] // ACTION_DIM
@@ -64,15 +72,29 @@ class RecedingChunkMPC(TensorDictModuleBase):
         self.planner, self.encoder, self.seeds = planner, encoder.eval(), seeds
         self.target, self.execute, self.budget, self.num_objects = target, int(execute), budget, num_objects
         self.observation_key, self.goal_observation_key = encoder_keys(encoder)
-        self.in_keys = [self.observation_key, self.goal_observation_key, keys.EE_POS, IS_INIT, ACTIONS, STEP, LIMIT, CHUNKS, GOAL]
+        self.in_keys = [
+            self.observation_key,
+            self.goal_observation_key,
+            keys.EE_POS,
+            IS_INIT,
+            ACTIONS,
+            STEP,
+            LIMIT,
+            CHUNKS,
+            GOAL,
+        ]
         self.out_keys = ["action", ACTIONS, STEP, LIMIT, CHUNKS, GOAL, PLAN_SECONDS]
 
     def primer(self) -> TensorDictPrimer:
         n, d = self.encoder.slot_shape
         long = dict(dtype=torch.int64)
         specs = {
-            ACTIONS: Unbounded((self.horizon * self.chunk, ACTION_DIM)), STEP: Unbounded((1,), **long),
-            LIMIT: Unbounded((1,), **long), CHUNKS: Unbounded((1,), **long), GOAL: Unbounded((n, d)), PLAN_SECONDS: Unbounded((1,)),
+            ACTIONS: Unbounded((self.horizon * self.chunk, ACTION_DIM)),
+            STEP: Unbounded((1,), **long),
+            LIMIT: Unbounded((1,), **long),
+            CHUNKS: Unbounded((1,), **long),
+            GOAL: Unbounded((n, d)),
+            PLAN_SECONDS: Unbounded((1,)),
         }
         return TensorDictPrimer(specs, default_value=0.0, expand_specs=True)
 
@@ -112,7 +134,19 @@ class RecedingChunkMPC(TensorDictModuleBase):
             played = min(self.execute, horizon)
             step[i], limit[i], chunks[i] = 0, played * self.chunk, chunks[i] + played
         index = step.clamp(max=actions.shape[1] - 1)[..., None].expand(-1, 1, ACTION_DIM)
-        action = torch.where(step < limit, actions.gather(1, index).squeeze(1), torch.zeros(len(step), ACTION_DIM, device=actions.device))  # hold when spent
-        write_flat(tensordict, {"action": action, ACTIONS: actions, STEP: step + 1, LIMIT: limit, CHUNKS: chunks, GOAL: goal,
-                                PLAN_SECONDS: seconds})
+        action = torch.where(
+            step < limit, actions.gather(1, index).squeeze(1), torch.zeros(len(step), ACTION_DIM, device=actions.device)
+        )  # hold when spent
+        write_flat(
+            tensordict,
+            {
+                "action": action,
+                ACTIONS: actions,
+                STEP: step + 1,
+                LIMIT: limit,
+                CHUNKS: chunks,
+                GOAL: goal,
+                PLAN_SECONDS: seconds,
+            },
+        )
         return tensordict

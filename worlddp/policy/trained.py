@@ -14,6 +14,10 @@ from worlddp.modules.diffusion import DiffusionPolicy
 class TrainedPolicy:
     task: str
     policy: DiffusionPolicy
-    encoder: nn.Module  # observations -> the states it was trained on (a SlotEncoder, PatchEncoder or EntityStateEncoder)
-    image_size: int | None  # the rendition the OCE was trained on: evaluation envs must render the same (None: no images)
+    encoder: (
+        nn.Module
+    )  # observations -> the states it was trained on (a SlotEncoder, PatchEncoder or EntityStateEncoder)
+    image_size: (
+        int | None
+    )  # the rendition the OCE was trained on: evaluation envs must render the same (None: no images)
     look: str | None

@@ -26,7 +26,9 @@ def build_oce(cfg: DictConfig, entities: tuple[str, ...], feature_dim: int, num_
             f"oce.num_slots={cfg.oce.num_slots} but the task has {len(entities)} entities {entities}: "
             "one slot per entity (choose the oce config of the task)"
         )
-    return ObjectCentricEncoder(OCEConfig(**OmegaConf.to_container(cfg.oce), feature_dim=feature_dim, num_patches=num_patches))
+    return ObjectCentricEncoder(
+        OCEConfig(**OmegaConf.to_container(cfg.oce), feature_dim=feature_dim, num_patches=num_patches)
+    )
 
 
 def build_world_model(cfg: DictConfig, slot_card: dict) -> WorldModel:
@@ -34,9 +36,18 @@ def build_world_model(cfg: DictConfig, slot_card: dict) -> WorldModel:
     dyn = cfg.dynamics
     return WorldModel(
         ActionEncoder(ActionEncoderConfig(**OmegaConf.to_container(cfg.action_encoder))),
-        CDiT(CDiTConfig(num_slots=slot_card["num_slots"], slot_dim=slot_card["slot_dim"], latent_dim=cfg.action_encoder.latent_dim,
-                        depth=dyn.depth, heads=dyn.heads, mlp_ratio=dyn.mlp_ratio, max_context=dyn.n_frames - 1,
-                        hidden=dyn.get("hidden"))),
+        CDiT(
+            CDiTConfig(
+                num_slots=slot_card["num_slots"],
+                slot_dim=slot_card["slot_dim"],
+                latent_dim=cfg.action_encoder.latent_dim,
+                depth=dyn.depth,
+                heads=dyn.heads,
+                mlp_ratio=dyn.mlp_ratio,
+                max_context=dyn.n_frames - 1,
+                hidden=dyn.get("hidden"),
+            )
+        ),
     )
 
 
@@ -50,15 +61,25 @@ def build_policy(cfg: DictConfig, slot_card: dict) -> DiffusionPolicy:
     p = cfg.policy
     return DiffusionPolicy(
         DiffusionPolicyConfig(
-            num_slots=slot_card["num_slots"], slot_dim=slot_card["slot_dim"], horizon=p.horizon, hidden=p.hidden, depth=p.depth,
-            heads=p.heads, dropout=p.dropout, train_steps=p.train_steps, inference_steps=p.inference_steps,
+            num_slots=slot_card["num_slots"],
+            slot_dim=slot_card["slot_dim"],
+            horizon=p.horizon,
+            hidden=p.hidden,
+            depth=p.depth,
+            heads=p.heads,
+            dropout=p.dropout,
+            train_steps=p.train_steps,
+            inference_steps=p.inference_steps,
         ),
         ema_decay=p.ema_decay,
     )
 
 
 def build_lewm(cfg: DictConfig) -> LeWorldModel:
-    return LeWorldModel(LeWMConfig(**OmegaConf.to_container(cfg.lewm)), ActionEncoder(ActionEncoderConfig(**OmegaConf.to_container(cfg.action_encoder))))
+    return LeWorldModel(
+        LeWMConfig(**OmegaConf.to_container(cfg.lewm)),
+        ActionEncoder(ActionEncoderConfig(**OmegaConf.to_container(cfg.action_encoder))),
+    )
 
 
 def build_subgoal_model(cfg: DictConfig, slot_card: dict) -> DiffusionPolicy:
@@ -66,8 +87,17 @@ def build_subgoal_model(cfg: DictConfig, slot_card: dict) -> DiffusionPolicy:
     s, n, d = cfg.subgoals, slot_card["num_slots"], slot_card["slot_dim"]
     return DiffusionPolicy(
         DiffusionPolicyConfig(
-            num_slots=n, slot_dim=d, horizon=n, hidden=s.hidden, depth=s.depth, heads=s.heads, dropout=s.dropout,
-            train_steps=s.train_steps, inference_steps=s.inference_steps, sample_dim=d, causal=False,
+            num_slots=n,
+            slot_dim=d,
+            horizon=n,
+            hidden=s.hidden,
+            depth=s.depth,
+            heads=s.heads,
+            dropout=s.dropout,
+            train_steps=s.train_steps,
+            inference_steps=s.inference_steps,
+            sample_dim=d,
+            causal=False,
         ),
         ema_decay=s.ema_decay,
     )

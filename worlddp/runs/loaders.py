@@ -65,7 +65,10 @@ def load_state_encoder(data: str | Path, slot_card: dict) -> tuple[nn.Module, in
     if is_entity_cache(slot_card):
         return load_entity_encoder(slot_card["source"]), None, None
     if is_patch_cache(slot_card):
-        encoder, rendition = load_patch_encoder(slot_card["source"], slot_card["num_slots"]), slot_card["source"]["rendition"]
+        encoder, rendition = (
+            load_patch_encoder(slot_card["source"], slot_card["num_slots"]),
+            slot_card["source"]["rendition"],
+        )
     else:
         oce_run = slot_card["source"]["run"]
         encoder, rendition, data = load_slot_encoder(oce_run), run_config(oce_run).rendition, run_config(oce_run).data
@@ -77,7 +80,10 @@ def load_patch_encoder(source: dict, num_tokens: int) -> PatchEncoder:
     """The backbone and pooling a patch-state cache was made with (its weights checked by checksum)."""
     backbone = make_backbone(source["backbone"], source["patch_size"], source["weights"])
     if backbone.checksum != source["checksum"]:
-        raise ValueError(f"the backbone weights {source['weights']} (checksum {backbone.checksum}) are not the ones the patch states were made with ({source['checksum']})")
+        raise ValueError(
+            f"the backbone weights {source['weights']} (checksum {backbone.checksum}) are not the ones the patch "
+            f"states were made with ({source['checksum']})"
+        )
     return PatchEncoder(backbone.module, source["pool"], num_tokens).eval()
 
 
@@ -115,7 +121,9 @@ def _load_lewm(run: str | Path, cfg) -> TrainedWorldModel:
     source = read_json(Path(cfg.data) / RENDITIONS / cfg.rendition / RENDITION_CARD)["source"]
     card = {"num_slots": 1, "slot_dim": model.cfg.embed_dim}
     task = load_card(cfg.data)["task"]
-    return TrainedWorldModel(task, Path(cfg.data), None, card, model, LeWMEncoder(model), source["image_size"], source["look"], False)
+    return TrainedWorldModel(
+        task, Path(cfg.data), None, card, model, LeWMEncoder(model), source["image_size"], source["look"], False
+    )
 
 
 def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = None) -> TrainedWorldModel:
@@ -131,16 +139,29 @@ def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = 
     task = load_card(dyn_cfg.data)["task"]
     encoder, image_size, look = load_state_encoder(dyn_cfg.data, slot_card)
     episode_len = load_card(dyn_cfg.data)["collection"]["episode_len"]
-    moves = {"window": min(dyn_cfg.dynamics.window, episode_len), "n_frames": dyn_cfg.dynamics.n_frames, "stride": dyn_cfg.dynamics.get("stride")}
+    moves = {
+        "window": min(dyn_cfg.dynamics.window, episode_len),
+        "n_frames": dyn_cfg.dynamics.n_frames,
+        "stride": dyn_cfg.dynamics.get("stride"),
+    }
     out = TrainedWorldModel(
-        task, Path(dyn_cfg.data), dyn_cfg.slots, slot_card, model.requires_grad_(False), encoder, image_size, look, not is_patch_cache(slot_card),
+        task,
+        Path(dyn_cfg.data),
+        dyn_cfg.slots,
+        slot_card,
+        model.requires_grad_(False),
+        encoder,
+        image_size,
+        look,
+        not is_patch_cache(slot_card),
         moves=moves,
     )
     if contact_run is not None:
         contact_cfg = run_config(contact_run, "contact")
         if (same_path(contact_cfg.data, dyn_cfg.data), contact_cfg.slots) != (True, dyn_cfg.slots):
             raise ValueError(
-                f"contact run {contact_run} was trained on {contact_cfg.data} slots {contact_cfg.slots}, the dynamics run on "
+                f"contact run {contact_run} was trained on {contact_cfg.data} slots {contact_cfg.slots}, the "
+                "dynamics run on "
                 f"{dyn_cfg.data} slots {dyn_cfg.slots}: train both on the same slot cache"
             )
         out.contact_input, in_dim = contact_inputs(contact_cfg, slot_card)

@@ -47,7 +47,8 @@ def read_checkpoint(path: Path) -> dict:
         return torch.load(path, map_location="cpu", weights_only=False)
     except (RuntimeError, EOFError, OSError, ValueError) as error:
         raise ValueError(
-            f"{path} cannot be read ({type(error).__name__}: {str(error).splitlines()[0]}): it was cut short or is not a worlddp "
+            f"{path} cannot be read ({type(error).__name__}: {str(error).splitlines()[0]}): it was cut short or is "
+            "not a worlddp "
             "checkpoint; delete it to train this run from the start, or use another hydra.run.dir"
         ) from None
 

@@ -34,7 +34,6 @@ from worlddp.train.world_model_stage import finish_run, open_slot_data
 SUBGOAL = "subgoal"  # the sampled pair's subgoal slots (N, d)
 
 
-
 def _with_embeddings(model: LeWorldModel, window):
     """The window with its frames' embeddings as ``slots``, for the open-loop error of the world model."""
     out = window.to(model_device(model)).clone(False)  # not in place: the validation windows stay as they are
@@ -47,11 +46,18 @@ def train_lewm(cfg: DictConfig, out_dir: Path) -> dict:
     model = build_lewm(cfg)
     size = data.rendition[keys.PIXELS].shape[-1]
     if size != model.cfg.image_size:
-        raise ValueError(f"rendition {cfg.rendition} is {size} px but lewm.image_size={model.cfg.image_size}: make them agree")
+        raise ValueError(
+            f"rendition {cfg.rendition} is {size} px but lewm.image_size={model.cfg.image_size}: make them agree"
+        )
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
     n_frames, stride = model.cfg.history + 1, model.cfg.stride
-    windows = lambda split: data.dynamics_windows(cfg.batch_size, split=split, n_frames=n_frames, window=stride * model.cfg.history + 1, stride=stride)  # noqa: E731
+
+    def windows(split: str):
+        return data.dynamics_windows(
+            cfg.batch_size, split=split, n_frames=n_frames, window=stride * model.cfg.history + 1, stride=stride
+        )
+
     buffer = windows("train")
     buffer.set_rng(generator)
     val = fixed_batches(windows(data.held_out_split), seed=1)
@@ -65,14 +71,20 @@ def train_lewm(cfg: DictConfig, out_dir: Path) -> dict:
         flat = torch.cat([w[SLOTS][:, 0, 0] for w in embedded])  # (V, D) first frames
         gaussian = sigreg(torch.randn_like(flat), 256, model.cfg.sigreg_knots)
         return open_loop_errors(model, embedded, horizons=(1, model.cfg.history)) | {
-            "sigreg": float(sigreg(flat, 256, model.cfg.sigreg_knots)), "sigreg_gaussian": float(gaussian),
+            "sigreg": float(sigreg(flat, 256, model.cfg.sigreg_knots)),
+            "sigreg_gaussian": float(gaussian),
             "embedding_std": float(flat.std(0).mean()),
         }
 
     logger = make_logger(cfg.logger.backend, out_dir, "lewm", cfg.logger.mode)
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
-    return finish_run(trainer, cfg, out_dir, "lewm", {"task": data.task, "rendition": cfg.rendition, "val_windows": VAL_BATCHES * cfg.batch_size})
-
+    return finish_run(
+        trainer,
+        cfg,
+        out_dir,
+        "lewm",
+        {"task": data.task, "rendition": cfg.rendition, "val_windows": VAL_BATCHES * cfg.batch_size},
+    )
 
 
 class SubgoalTriples:
@@ -127,6 +139,16 @@ def train_subgoals(cfg: DictConfig, out_dir: Path) -> dict:
         return subgoal_errors(model, val)
 
     logger = make_logger(cfg.logger.backend, out_dir, "subgoals", cfg.logger.mode)
-    trainer = Trainer(model, loss_fn, triples.sample, generator, train_cfg, out_dir, logger, evaluate, after_step=DiffusionPolicy.update_ema)
+    trainer = Trainer(
+        model,
+        loss_fn,
+        triples.sample,
+        generator,
+        train_cfg,
+        out_dir,
+        logger,
+        evaluate,
+        after_step=DiffusionPolicy.update_ema,
+    )
     extra = {"task": data.task, "slots": cfg.slots, "spacing": s.spacing, "val_triples": VAL_BATCHES * cfg.batch_size}
     return finish_run(trainer, cfg, out_dir, "subgoals", extra)

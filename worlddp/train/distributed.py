@@ -5,8 +5,8 @@ joins them (gloo on CPU, NCCL with ``train.device=cuda``, each rank on GPU ``LOC
 ``Trainer`` wraps its loss in ``DistributedDataParallel``. Every rank draws the same global batch from
 the replay buffer (the sampling generator is seeded alike and saved in the checkpoint) and trains on its
 contiguous slice of it, so N ranks see exactly the batches of one process with the same global
-``batch_size`` and the averaged gradients equal the single-process gradient of the whole batch. Rank 0 alone logs, evaluates and writes
-checkpoints; every rank reads the checkpoint on resume.
+``batch_size`` and the averaged gradients equal the single-process gradient of the whole batch. Rank 0
+alone logs, evaluates and writes checkpoints; every rank reads the checkpoint on resume.
 """
 
 from __future__ import annotations
@@ -55,7 +55,8 @@ def training_device(device: str, ctx: DistributedContext) -> torch.device:
         return torch.device("cpu")
     if torch.cuda.device_count() <= ctx.local_rank:
         raise RuntimeError(
-            f"train.device=cuda but rank {ctx.rank} sees {torch.cuda.device_count()} GPUs (it needs GPU {ctx.local_rank}): "
+            f"train.device=cuda but rank {ctx.rank} sees {torch.cuda.device_count()} GPUs (it needs GPU "
+            f"{ctx.local_rank}): "
             "train.device=cpu, or at most one process per GPU"
         )
     torch.cuda.set_device(ctx.local_rank)

@@ -27,7 +27,6 @@ from worlddp.train.trainer import TrainConfig, Trainer, make_logger, model_devic
 VAL_FRAMES = 512  # fixed validation frames: evenly spaced over the validation episodes
 
 
-
 def train_oce(cfg: DictConfig, out_dir: Path) -> dict:
     data = PlayData(cfg.data, rendition=cfg.rendition)
     spec = get_task(data.task)

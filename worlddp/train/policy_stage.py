@@ -37,7 +37,6 @@ from worlddp.train.world_model_stage import finish_run, open_slot_data
 NORMALIZER_BATCHES = 32  # training batches the normaliser statistics come from
 
 
-
 def pair_context(pairs) -> torch.Tensor:
     """The raw conditioning vectors (B, C) of sampled (current, goal) pairs."""
     return policy_context(pairs[SLOTS], pairs["goal"][SLOTS], pairs[keys.EE_POS], pairs[keys.EE_VEL])
@@ -54,7 +53,13 @@ def chunk_errors(policy: DiffusionPolicy, pairs: list, mean_chunk: torch.Tensor,
         zero += truth.pow(2).mean().item()
         mean += F.mse_loss(mean_chunk.to(truth.device).expand_as(truth), truth).item()
     n = len(pairs)
-    return {"chunk_mse": sampled / n, "zero_mse": zero / n, "mean_mse": mean / n, "ratio_to_zero": sampled / zero, "ratio_to_mean": sampled / mean}
+    return {
+        "chunk_mse": sampled / n,
+        "zero_mse": zero / n,
+        "mean_mse": mean / n,
+        "ratio_to_zero": sampled / zero,
+        "ratio_to_mean": sampled / mean,
+    }
 
 
 class ImaginedGoals:
@@ -84,8 +89,10 @@ def imagined_goals(cfg: DictConfig, slot_card: dict) -> ImaginedGoals | None:
         return None
     dyn_cfg = run_config(run, "dynamics")
     if not same_path(dyn_cfg.data, cfg.data) or dyn_cfg.slots != cfg.slots:
-        raise ValueError(f"policy.imagined_goals={run} was trained on {dyn_cfg.data} slots {dyn_cfg.slots}, this policy on "
-                         f"{cfg.data} slots {cfg.slots}: train both on the same slot cache")
+        raise ValueError(
+            f"policy.imagined_goals={run} was trained on {dyn_cfg.data} slots {dyn_cfg.slots}, this policy on "
+            f"{cfg.data} slots {cfg.slots}: train both on the same slot cache"
+        )
     _, model = load_run(run, lambda c: build_world_model(c, slot_card), "dynamics")
     return ImaginedGoals(model, cfg.policy.imagined_fraction)
 
@@ -98,7 +105,9 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
     buffer = data.policy_pairs(cfg.batch_size, split="train", horizon=horizon)
-    fitting = fixed_batches(buffer, seed=train_cfg.seed + 1000) + [buffer.sample() for _ in range(NORMALIZER_BATCHES - VAL_BATCHES)]
+    fitting = fixed_batches(buffer, seed=train_cfg.seed + 1000) + [
+        buffer.sample() for _ in range(NORMALIZER_BATCHES - VAL_BATCHES)
+    ]
     chunks = torch.cat([b[dk.ACTION_CHUNK] for b in fitting])
     real = ~torch.cat([b[dk.ACTION_IS_PAD] for b in fitting])
     policy.normalizer.fit(chunks[real], torch.cat([pair_context(b) for b in fitting]))
@@ -116,7 +125,22 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
         return chunk_errors(policy, val, mean_chunk)
 
     logger = make_logger(cfg.logger.backend, out_dir, "policy", cfg.logger.mode)
-    trainer = Trainer(policy, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate, after_step=DiffusionPolicy.update_ema)
-    extra = {"task": data.task, "slots": cfg.slots, "horizon": horizon, "val_pairs": VAL_BATCHES * cfg.batch_size,
-             "imagined_goals": cfg.policy.get("imagined_goals")}
+    trainer = Trainer(
+        policy,
+        loss_fn,
+        buffer.sample,
+        generator,
+        train_cfg,
+        out_dir,
+        logger,
+        evaluate,
+        after_step=DiffusionPolicy.update_ema,
+    )
+    extra = {
+        "task": data.task,
+        "slots": cfg.slots,
+        "horizon": horizon,
+        "val_pairs": VAL_BATCHES * cfg.batch_size,
+        "imagined_goals": cfg.policy.get("imagined_goals"),
+    }
     return finish_run(trainer, cfg, out_dir, "policy", extra)

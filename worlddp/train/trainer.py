@@ -81,7 +81,10 @@ def make_logger(backend: str, out_dir: Path, experiment: str, mode: str = "offli
     kwargs = {}
     if backend == "wandb":
         if importlib.util.find_spec("wandb") is None:
-            raise ImportError("logger.backend=wandb needs wandb: pip install 'worlddp[wandb]' (or logger.backend=csv, which needs nothing)")
+            raise ImportError(
+                "logger.backend=wandb needs wandb: pip install 'worlddp[wandb]' (or logger.backend=csv, which needs "
+                "nothing)"
+            )
         os.environ.setdefault("WANDB_MODE", mode)
         kwargs["wandb_kwargs"] = {"mode": mode, "project": "worlddp", "dir": str(out_dir)}
     return get_logger(backend, logger_name=str(out_dir), experiment_name=experiment, **kwargs)
@@ -211,11 +214,15 @@ class Trainer:
         self.model.train()
         forward = _LossForward(self.model, self.loss_fn)
         if self.dist.enabled:
-            forward = DistributedDataParallel(forward, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+            forward = DistributedDataParallel(
+                forward, device_ids=[self.device.index] if self.device.type == "cuda" else None
+            )
         metrics: dict = {}
         bar = tqdm(total=self.cfg.steps, initial=self.step, desc="train", disable=not progress or not self.dist.is_main)
         while self.step < self.cfg.steps:
-            batch = _to_device(shard(self.sample(), self.dist), self.device)  # every rank draws the global batch, trains on its slice
+            batch = _to_device(
+                shard(self.sample(), self.dist), self.device
+            )  # every rank draws the global batch, trains on its slice
             with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16):
                 terms = forward(batch)
             self.optimizer.zero_grad(set_to_none=True)
@@ -234,7 +241,12 @@ class Trainer:
                 bar.set_postfix(loss=f"{scalars['loss']:.4f}")
             if not self.dist.is_main:
                 continue
-            if self.evaluate and self.cfg.eval_every and self.step % self.cfg.eval_every == 0 and self.step < self.cfg.steps:
+            if (
+                self.evaluate
+                and self.cfg.eval_every
+                and self.step % self.cfg.eval_every == 0
+                and self.step < self.cfg.steps
+            ):
                 self._log({f"val/{k}": v for k, v in self._evaluate().items()})
             if self.step % self.cfg.ckpt_every == 0 or self.step == self.cfg.steps:
                 self.save()

@@ -25,11 +25,17 @@ from worlddp.train.trainer import TrainConfig, Trainer, make_logger
 def open_slot_data(cfg: DictConfig) -> tuple[PlayData, dict]:
     data = PlayData(cfg.data)
     if not cfg.slots:
-        caches = sorted(p.name for p in (Path(cfg.data) / SLOT_DIR).glob("*")) if (Path(cfg.data) / SLOT_DIR).exists() else []
-        raise ValueError(f"stage={cfg.stage} needs slots=NAME, a slot cache of {cfg.data} (there: {caches or 'none'}; make one with recipes/encode.py)")
+        caches = (
+            sorted(p.name for p in (Path(cfg.data) / SLOT_DIR).glob("*"))
+            if (Path(cfg.data) / SLOT_DIR).exists()
+            else []
+        )
+        raise ValueError(
+            f"stage={cfg.stage} needs slots=NAME, a slot cache of {cfg.data} (there: {caches or 'none'}; make one "
+            "with recipes/encode.py)"
+        )
     data.join(open_slots(cfg.data, cfg.slots))
     return data, run_slot_card(cfg)
-
 
 
 def finish_run(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, extra: dict) -> dict:
@@ -38,8 +44,6 @@ def finish_run(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, ext
     if trainer.dist.is_main:
         (out_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     return result
-
-
 
 
 def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
@@ -63,8 +67,13 @@ def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
 
     logger = make_logger(cfg.logger.backend, out_dir, "dynamics", cfg.logger.mode)
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
-    return finish_run(trainer, cfg, out_dir, "dynamics", {"task": data.task, "slots": cfg.slots, "val_windows": VAL_BATCHES * cfg.batch_size})
-
+    return finish_run(
+        trainer,
+        cfg,
+        out_dir,
+        "dynamics",
+        {"task": data.task, "slots": cfg.slots, "val_windows": VAL_BATCHES * cfg.batch_size},
+    )
 
 
 def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
@@ -89,4 +98,10 @@ def train_contact(cfg: DictConfig, out_dir: Path) -> dict:
     trainer = Trainer(model, loss_fn, buffer.sample, generator, train_cfg, out_dir, logger, evaluate)
     if isinstance(inputs, nn.Module):  # the frozen OCE decoder: beside the head
         inputs.to(trainer.device)
-    return finish_run(trainer, cfg, out_dir, "contact", {"task": data.task, "slots": cfg.slots, "val_frames": VAL_BATCHES * cfg.batch_size})
+    return finish_run(
+        trainer,
+        cfg,
+        out_dir,
+        "contact",
+        {"task": data.task, "slots": cfg.slots, "val_frames": VAL_BATCHES * cfg.batch_size},
+    )
