@@ -111,9 +111,11 @@ def test_the_device_goes_to_the_model_stages_and_not_into_their_settings(tmp_pat
         and "train.device=cuda" in commands["train.py stage=policy"]
     )
     assert "device=cuda" in commands["cache_features.py data=" + str(tmp_path / "run" / "data")]
-    evaluations = [c for c in calls.read_text().splitlines() if "evaluate.py" in c]
+    lines = calls.read_text().splitlines()
+    evaluations = [c for c in lines if c.split()[1] == "worlddp.recipes.evaluate"]
     assert evaluations and all(" device=cuda" in c for c in evaluations)
-    assert not any("device=" in c for c in calls.read_text().splitlines() if "collect.py" in c or "render.py" in c)
+    state_passes = [c for c in lines if c.split()[1] in ("worlddp.recipes.collect", "worlddp.recipes.render")]
+    assert len(state_passes) == 2 and not any("device=" in c for c in state_passes)
     records = run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None)  # now on the CPU
     assert {r["status"] for r in records} == {"skipped"}, "a pipeline begun on a GPU continues on the CPU"
     assert len(calls.read_text().splitlines()) == len(records), "and runs nothing again"
