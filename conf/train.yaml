@@ -5,7 +5,7 @@ defaults:
   - policy: dp40
   - _self_
 
-stage: oce            # oce | dynamics | contact | policy | lewm | subgoals (the last two: baselines)
+stage: oce            # oce | dynamics | contact | policy | lewm | subgoals (baselines) | pixel_decoder (pictures)
 data: ???             # a play dataset directory
 rendition: 64px-fast  # stage=oce: which rendition's features to train on
 slots: null           # stage=dynamics|contact|policy: the slot cache (DIR/slots/NAME, written by recipes/encode.py)
@@ -65,6 +65,12 @@ lewm:                   # stage=lewm (baseline): LeWM's Cube-Single model; train
   sigreg_weight: 0.09
   sigreg_projections: 1024
   sigreg_knots: 17
+
+pixel_decoder:          # stage=pixel_decoder: states of a slot / patch cache -> its rendition's images
+  patch_size: 8         # pixels per query side (the image size of the rendition must be a multiple)
+  hidden: 128
+  depth: 2
+  heads: 4
 
 subgoals:               # stage=subgoals (HECRL* baseline): diffusion over the N slots of a subgoal frame
   spacing: 40           # the subgoal is this many steps ahead (one DP40 chunk)

@@ -22,7 +22,13 @@ def main(cfg: DictConfig) -> dict:
     torch.set_num_threads(1)
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     metrics = evaluate_world_model(
-        cfg.dynamics_run, cfg.contact_run, out_dir, cfg.batch_size, cfg.planner_gap, cfg.planner_horizon
+        cfg.dynamics_run,
+        cfg.contact_run,
+        out_dir,
+        cfg.batch_size,
+        cfg.planner_gap,
+        cfg.planner_horizon,
+        cfg.decoder_run,
     )
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()})

@@ -7,6 +7,7 @@ python recipes/train.py stage=policy data=data/cube-single slots=NAME train.lr=1
 python recipes/train.py stage=oce data=... hydra.run.dir=RUN resume=true   # continue RUN bit-for-bit
 python recipes/train.py stage=lewm data=data/cube-single rendition=64px-fast lewm.image_size=64 lewm.patch_size=8
 python recipes/train.py stage=subgoals data=data/cube-single slots=NAME       # HECRL*'s subgoal generator
+python recipes/train.py stage=pixel_decoder data=data/cube-single slots=NAME  # states -> images, for pictures
 torchrun --nproc_per_node=2 recipes/train.py stage=dynamics ... threads=1     # data-parallel (DDP), same global batch
 """
 
@@ -22,6 +23,7 @@ from omegaconf import DictConfig
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.train.baseline_stages import train_lewm, train_subgoals
 from worlddp.train.oce_stage import train_oce
+from worlddp.train.pixel_decoder_stage import train_pixel_decoder
 from worlddp.train.policy_stage import train_policy
 from worlddp.train.world_model_stage import train_contact, train_dynamics
 
@@ -32,6 +34,7 @@ STAGES = {
     "policy": train_policy,
     "lewm": train_lewm,
     "subgoals": train_subgoals,
+    "pixel_decoder": train_pixel_decoder,
 }
 
 

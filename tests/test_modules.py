@@ -235,6 +235,44 @@ def test_the_training_recipes_write_metrics_checkpoints_logs_and_pictures(tiny_r
     assert (tmp / "wm" / "rollout.png").stat().st_size > 1000
 
 
+def test_the_pixel_decoder_stage_trains_on_the_slot_cache_and_draws_its_images_under_the_rollout(tiny_runs):
+    from PIL import Image
+
+    runs, tmp = tiny_runs, tiny_runs.oce.parent
+    small = ["batch_size=4", "train.steps=4", "train.eval_every=2", "train.log_every=1", "threads=1"]
+    trained = run_script(
+        "recipes/train.py",
+        "stage=pixel_decoder",
+        f"data={runs.data}",
+        f"slots={runs.slots}",
+        *small,
+        f"hydra.run.dir={tmp / 'decoder'}",
+    )
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    metrics = json.loads((tmp / "decoder" / "metrics.json").read_text())
+    assert metrics["steps"] == 4 and metrics["psnr"] > 0 and metrics["psnr_mean_image"] > 0, (
+        "PSNR beside the mean image's"
+    )
+    from worlddp.runs.loaders import load_pixel_decoder
+
+    decoder = load_pixel_decoder(tmp / "decoder")
+    images = decoder.images(torch.zeros(2, 5, decoder.cfg.num_slots, decoder.cfg.slot_dim))
+    assert images.shape == (2, 5, 3, 32, 32) and images.dtype == torch.uint8
+    evaluated = run_script(
+        "recipes/evaluate_wm.py",
+        f"dynamics_run={runs.dynamics}",
+        f"decoder_run={tmp / 'decoder'}",
+        "batch_size=4",
+        "planner_gap=null",
+        f"hydra.run.dir={tmp / 'wm-decoded'}",
+    )
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+    with Image.open(
+        tmp / "wm-decoded" / "rollout.png"
+    ) as sheet:  # 4 windows, 32 px drawn 4x, 4 px apart, 14 px of text
+        assert sheet.height == 14 + 4 * 3 * (4 * 32 + 4), "three panels per window: frames, masks, decoded predictions"
+
+
 def test_patch_labels_follow_the_fifteen_percent_rule():
     from worlddp.modules.oce import patch_targets
 

@@ -120,17 +120,20 @@ def mask_comparison(
     return sheet
 
 
-def rollout_sheet(pixels: np.ndarray, predicted: np.ndarray, scale: int = 3) -> Image.Image:
+def rollout_sheet(
+    pixels: np.ndarray, predicted: np.ndarray, scale: int = 3, decoded: np.ndarray | None = None
+) -> Image.Image:
     """Rows of open-loop rollouts: the ground-truth frames (R, T, 3, H, W) above the masks decoded from the
-    predicted slots (R, T, h, w) at the patch grid, overlaid on the same frames."""
+    predicted slots (R, T, h, w) at the patch grid, overlaid on the same frames, and, with ``decoded``
+    (R, T, 3, H, W), the pixel decoder's images of the predicted slots below them."""
     rows, steps, size = pixels.shape[0], pixels.shape[1], pixels.shape[-1] * scale
-    pad, text_h = 4, 14
-    sheet = Image.new("RGB", (steps * (size + pad) + pad, text_h + rows * (2 * size + 2 * pad)), "white")
+    pad, text_h, panels = 4, 14, 2 if decoded is None else 3
+    sheet = Image.new("RGB", (steps * (size + pad) + pad, text_h + rows * panels * (size + pad)), "white")
     draw = ImageDraw.Draw(sheet)
     for t in range(steps):
         draw.text((pad + t * (size + pad), 1), f"step {t + 1}", fill="black")
     for r in range(rows):
-        y = text_h + r * (2 * size + 2 * pad)
+        y = text_h + r * panels * (size + pad)
         for t in range(steps):
             rgb = pixels[r, t].transpose(1, 2, 0)
             labels = predicted[r, t]
@@ -143,6 +146,9 @@ def rollout_sheet(pixels: np.ndarray, predicted: np.ndarray, scale: int = 3) -> 
                 Image.fromarray(overlay_labels(rgb, full, alpha=0.7)).resize((size, size), Image.NEAREST),
                 (x, y + size + pad),
             )
+            if decoded is not None:
+                image = Image.fromarray(decoded[r, t].transpose(1, 2, 0)).resize((size, size), Image.NEAREST)
+                sheet.paste(image, (x, y + 2 * (size + pad)))
     return sheet
 
 

@@ -22,10 +22,10 @@ def window_moves(model: nn.Module, window) -> tuple[torch.Tensor, torch.Tensor]:
     return latents, (steps[:, 1:] - steps[:, :-1]).float()
 
 
-def fixed_batches(buffer, seed: int) -> list:
-    """``VAL_BATCHES`` samples of ``buffer`` drawn with their own seeded generator (the same every call)."""
+def fixed_batches(buffer, seed: int, count: int = VAL_BATCHES) -> list:
+    """``count`` samples of ``buffer`` drawn with their own seeded generator (the same every call)."""
     buffer.set_rng(torch.Generator().manual_seed(seed))
-    return [buffer.sample() for _ in range(VAL_BATCHES)]
+    return [buffer.sample() for _ in range(count)]
 
 
 def window_predictions(model: nn.Module, window) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,7 +1,8 @@
 """Evaluation of a trained world model: open-loop slot error against copying, at the training windows'
 random gaps and at the planner's own moves (T moves of ``gap`` steps, all slots and object slots alone),
 contact AUROC, and a picture of ground-truth frames beside the masks the OCE decoder reads from the
-predicted slots (entity states: an object's track, true and predicted)."""
+predicted slots and, given a pixel decoder run, its images of them (entity states: an object's track,
+true and predicted)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from worlddp.figures import line_chart, rollout_sheet
 from worlddp.modules.oce import SLOTS
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
 from worlddp.runs.builders import build_contact_head, build_world_model
-from worlddp.runs.loaders import contact_inputs, load_oce_run
+from worlddp.runs.loaders import contact_inputs, load_oce_run, load_pixel_decoder
 from worlddp.runs.reading import load_run, run_config
 
 ROLLOUT_STEPS = 4
@@ -54,6 +55,7 @@ def evaluate_world_model(
     batch_size: int = 64,
     planner_gap: int | None = None,
     planner_horizon: int | None = None,
+    decoder_run: str | Path | None = None,
 ) -> dict:
     dynamics_run = Path(dynamics_run)
     cfg = run_config(dynamics_run)
@@ -84,7 +86,10 @@ def evaluate_world_model(
         return metrics
     labels = oce.entity_map(predicted)  # (4, T, g, g)
     pixels = shown[keys.PIXELS][:, 1:].numpy()
-    rollout_sheet(pixels, labels, scale=max(1, 128 // pixels.shape[-1])).save(out_dir / "rollout.png")
+    decoded = (
+        None if decoder_run is None else load_pixel_decoder(decoder_run).images(predicted).numpy()
+    )  # (4, T, 3, H, W)
+    rollout_sheet(pixels, labels, scale=max(1, 128 // pixels.shape[-1]), decoded=decoded).save(out_dir / "rollout.png")
     return metrics
 
 

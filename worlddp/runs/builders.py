@@ -16,6 +16,7 @@ from worlddp.modules.dynamics import (
 )
 from worlddp.modules.lewm import LeWMConfig, LeWorldModel
 from worlddp.modules.oce import ObjectCentricEncoder, OCEConfig
+from worlddp.modules.pixel_decoder import PixelDecoder, PixelDecoderConfig
 from worlddp.modules.world_model import WorldModel
 
 
@@ -100,4 +101,20 @@ def build_subgoal_model(cfg: DictConfig, slot_card: dict) -> DiffusionPolicy:
             causal=False,
         ),
         ema_decay=s.ema_decay,
+    )
+
+
+def build_pixel_decoder(cfg: DictConfig, slot_card: dict, image_size: int) -> PixelDecoder:
+    """The pixel decoder of ``cfg.pixel_decoder``, from the states of a cache to its rendition's images."""
+    d = cfg.pixel_decoder
+    return PixelDecoder(
+        PixelDecoderConfig(
+            num_slots=slot_card["num_slots"],
+            slot_dim=slot_card["slot_dim"],
+            image_size=image_size,
+            patch_size=d.patch_size,
+            hidden=d.hidden,
+            depth=d.depth,
+            heads=d.heads,
+        )
     )

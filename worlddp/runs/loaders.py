@@ -18,6 +18,7 @@ from worlddp.data.slots import run_slot_card
 from worlddp.data.storage import RENDITION_CARD, RENDITIONS, load_card, read_json
 from worlddp.envs import get_task
 from worlddp.modules.backbones import make_backbone
+from worlddp.modules.pixel_decoder import PixelDecoder
 from worlddp.modules.state_encoders import (
     EntityStateEncoder,
     LeWMEncoder,
@@ -31,6 +32,7 @@ from worlddp.runs.builders import (
     build_contact_head,
     build_lewm,
     build_oce,
+    build_pixel_decoder,
     build_policy,
     build_world_model,
 )
@@ -74,6 +76,28 @@ def load_state_encoder(data: str | Path, slot_card: dict) -> tuple[nn.Module, in
         encoder, rendition, data = load_slot_encoder(oce_run), run_config(oce_run).rendition, run_config(oce_run).data
     source = read_json(Path(data) / RENDITIONS / rendition / RENDITION_CARD)["source"]
     return encoder, source["image_size"], source["look"]
+
+
+def cache_rendition(slot_card: dict) -> str:
+    """The rendition a slot or patch cache's states were made from (entity caches have none)."""
+    if is_entity_cache(slot_card):
+        raise ValueError(
+            "entity-state caches are made from the simulator state, not from images: they have no rendition"
+        )
+    if is_patch_cache(slot_card):
+        return slot_card["source"]["rendition"]
+    return run_config(slot_card["source"]["run"]).rendition
+
+
+def load_pixel_decoder(run: str | Path) -> PixelDecoder:
+    """A ``stage=pixel_decoder`` run's decoder, frozen, in eval mode."""
+    cfg = run_config(run, "pixel_decoder")
+    slot_card = run_slot_card(cfg)
+    image_size = read_json(Path(cfg.data) / RENDITIONS / cache_rendition(slot_card) / RENDITION_CARD)["source"][
+        "image_size"
+    ]
+    _, decoder = load_run(run, lambda c: build_pixel_decoder(c, slot_card, image_size), "pixel_decoder")
+    return decoder.requires_grad_(False)
 
 
 def load_patch_encoder(source: dict, num_tokens: int) -> PatchEncoder:
