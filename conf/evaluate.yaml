@@ -14,6 +14,7 @@ policy_run: null      # a stage=policy run of recipes/train.py (dp40 or dp100: t
 dynamics_run: null    # worlddp, mpc: a stage=dynamics run on the same state cache; dinowm: on a patch cache; lewm: a stage=lewm run
 contact_run: null     # worlddp, mpc: a stage=contact run (null: no contact term, the "w/o CP" ablation)
 subgoal_run: null     # hecrl: a stage=subgoals run on the policy's slot cache
+decoder_run: null     # worlddp, hecrl: a stage=pixel_decoder run on the policy's slot cache; the GIFs add its subgoal images
 suite: trajectory     # trajectory: the paper's protocol, frame -> the state trajectory_offset steps later in
                       # held-out oracle play episodes | layout: the task's seeded random layouts | play: frame ->
                       # frame play_offset later in held-out episodes of the play data | a manifest (recipes/make_suite.py)

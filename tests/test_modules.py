@@ -283,3 +283,30 @@ def test_patch_labels_follow_the_fifteen_percent_rule():
     masks, patch_labels = patch_targets(labels, 3, 4)
     assert patch_labels.tolist() == [[2, 0]], "an object over 15 % wins the patch; under 15 % it does not"
     assert masks[0, :, 0].tolist() == [False, True, True] and masks[0, :, 1].tolist() == [True, False, False]
+
+
+def test_episode_gifs_add_the_pixel_decoders_image_of_the_current_subgoal(tmp_path):
+    from PIL import Image
+    from tensordict import TensorDict
+
+    from worlddp.figures import save_episode_video
+
+    steps, size = 6, 16
+    episode = TensorDict(
+        {
+            "pixels": torch.zeros(steps, 3, size, size, dtype=torch.uint8),
+            "goal_pixels": torch.zeros(steps, 3, size, size, dtype=torch.uint8),
+            ("hl", "subgoal"): torch.zeros(steps, 3, 8),
+        },
+        batch_size=[steps],
+    )
+    decoded = []
+
+    def images(slots):
+        decoded.append(slots.shape)
+        return torch.full((len(slots), 3, size, size), 200, dtype=torch.uint8)
+
+    save_episode_video(episode, tmp_path / "episode.gif", subgoal_images=images)
+    with Image.open(tmp_path / "episode.gif") as gif:
+        assert gif.size == (3 * size * 2, size * 2) and gif.n_frames == 3, "camera | goal | the subgoal as an image"
+    assert decoded == [torch.Size([3, 3, 8])], "every second step's subgoal, decoded in one call"

@@ -176,10 +176,11 @@ def plan_sheet(
     return sheet
 
 
-def save_episode_video(episode, path, decode_subgoal=None, scale: int = 2, every: int = 2) -> None:
+def save_episode_video(episode, path, decode_subgoal=None, scale: int = 2, every: int = 2, subgoal_images=None) -> None:
     """An animated GIF of an episode (a tensordict of T steps with ``pixels`` and ``goal_pixels``): the
     camera beside the goal and, when the policy has one and ``decode_subgoal`` maps slots to entity maps,
-    the current subgoal as masks. Every ``every``-th step, ``scale`` times the render size."""
+    the current subgoal as masks, and as an image when ``subgoal_images`` (a pixel decoder's ``images``)
+    is given. Every ``every``-th step, ``scale`` times the render size."""
     pixels = episode.get("pixels")[::every].numpy()  # (T', 3, H, W)
     goal = episode.get("goal_pixels")[::every].numpy()
     panels = [pixels, goal]
@@ -189,6 +190,8 @@ def save_episode_video(episode, path, decode_subgoal=None, scale: int = 2, every
         maps = ENTITY_PALETTE[labels].astype(np.uint8).transpose(0, 3, 1, 2)  # (T', 3, g, g)
         size = pixels.shape[-1]
         panels.append(np.kron(maps, np.ones((1, 1, size // maps.shape[-2], size // maps.shape[-1]), dtype=np.uint8)))
+    if subgoal is not None and subgoal_images is not None:
+        panels.append(subgoal_images(subgoal[::every]).numpy())  # (T', 3, H, W)
     frames = []
     for t in range(len(pixels)):
         row = np.concatenate([panel[t] for panel in panels], axis=-1).transpose(1, 2, 0)  # (H, k W, 3)

@@ -56,6 +56,7 @@ class Method:
     image_size: int | None  # None: states from the simulator (entity-state track), the envs render nothing
     look: str | None
     decode_subgoal: Callable | None = None  # (K, N, d) slots -> (K, g, g) uint8 entity ids
+    subgoal_images: Callable | None = None  # (K, N, d) slots -> (K, 3, H, W) uint8, a pixel decoder's
     info: dict = field(default_factory=dict)
 
     def to(self, device: str | torch.device) -> Method:
@@ -241,7 +242,9 @@ def evaluate_method(
     metrics |= summarise(records, method.task, num_cubes)
     metrics |= {"device": device_name(device), "wall_seconds": wall, "per_episode": records}
     for index, episode in frames.items():
-        save_episode_video(episode, out_dir / f"episode_{index:03d}.gif", method.decode_subgoal)
+        save_episode_video(
+            episode, out_dir / f"episode_{index:03d}.gif", method.decode_subgoal, subgoal_images=method.subgoal_images
+        )
     distance_plot(records[:DISTANCE_PLOT_EPISODES], method.task).save(out_dir / "distance.png")
     return metrics
 

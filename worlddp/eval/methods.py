@@ -38,7 +38,7 @@ from worlddp.policy.hierarchical import (
 from worlddp.policy.keys import SUBGOAL
 from worlddp.policy.mpc import RecedingChunkMPC
 from worlddp.runs.builders import build_subgoal_model
-from worlddp.runs.loaders import load_trained_policy, load_world_model
+from worlddp.runs.loaders import load_pixel_decoder, load_trained_policy, load_world_model
 from worlddp.runs.reading import load_run, run_config
 
 
@@ -77,6 +77,11 @@ def episode_budget(cfg: DictConfig, suite: EpisodeSuite) -> int:
     if suite.kind == "trajectory":
         return 2 * int(suite.provenance["offset"])
     return get_task(suite.task).budget
+
+
+def _subgoal_images(cfg: DictConfig):
+    """A pixel decoder run's images of subgoal slots, for the GIFs (``decoder_run``; None without one)."""
+    return None if cfg.get("decoder_run") is None else load_pixel_decoder(cfg.decoder_run).images
 
 
 def _decoder(encoder):
@@ -194,7 +199,15 @@ def worlddp_method(cfg: DictConfig) -> Method:
         }
     )
     return Method(
-        "worlddp", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info
+        "worlddp",
+        cfg.task,
+        policy,
+        policy.primer(),
+        trained.image_size,
+        trained.look,
+        _decoder(trained.encoder),
+        info,
+        _subgoal_images(cfg),
     )
 
 
@@ -231,7 +244,15 @@ def hecrl_method(cfg: DictConfig) -> Method:
         "subgoal_spacing": run_cfg.subgoals.spacing,
     }
     return Method(
-        "hecrl", cfg.task, policy, policy.primer(), trained.image_size, trained.look, _decoder(trained.encoder), info
+        "hecrl",
+        cfg.task,
+        policy,
+        policy.primer(),
+        trained.image_size,
+        trained.look,
+        _decoder(trained.encoder),
+        info,
+        _subgoal_images(cfg),
     )
 
 
