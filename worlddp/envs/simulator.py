@@ -20,6 +20,7 @@ import ogbench  # noqa: F401  (registers the OGBench env ids)
 from ogbench.manipspace import lie
 
 from worlddp.envs.state import ObjectState, SimState
+from worlddp.envs.wrist import WRIST_CAMERA, WRIST_SIZE, add_wrist_camera
 
 LOOKS = ("faithful", "fast")
 MIN_IMAGE_SIZE = 16
@@ -126,6 +127,7 @@ class Simulator:
         self.image_size = check_image_size(image_size)
         self.look = look
         self._renderers: dict[int, mujoco.Renderer] = {}  # per thread: a GL context is current in one thread
+        self._wrist_renderers: dict[int, mujoco.Renderer] = {}
         self._env = make_ogbench_env(ogbench_id, self.image_size, mode)
         self._compile_without_rendering()
         self._style(light_diffuse)
@@ -140,6 +142,8 @@ class Simulator:
         # worlddp renders through render()/render_labels() only; OGBench's reset would render a goal frame and
         # a first observation. Without that, compiling and play resets need no OpenGL at all.
         env.compute_observation = lambda: None
+        env._mjcf_model = env.build_mjcf_model()  # what OGBench's first reset would build, with the wrist camera added
+        add_wrist_camera(env._mjcf_model)
         env.reset(seed=0, options=dict(task_id=1))
         self.model: mujoco.MjModel = env._model
         self.data: mujoco.MjData = env._data
@@ -301,6 +305,29 @@ class Simulator:
         geom = np.where(seg[..., 1] == _GEOM_TYPE, seg[..., 0], -1)
         return self._geom_entity[geom]  # index -1 is the "nothing drawn" slot
 
+    def _wrist_renderer(self) -> mujoco.Renderer:
+        """The wrist camera's renderer of the calling thread (its own image size; see ``_renderer_ready``)."""
+        self._renderer_ready()  # the GL context of this thread
+        thread = threading.get_ident()
+        if thread not in self._wrist_renderers:
+            self._wrist_renderers[thread] = mujoco.Renderer(self.model, WRIST_SIZE, WRIST_SIZE)
+        return self._wrist_renderers[thread]
+
+    def render_wrist(self) -> tuple[np.ndarray, np.ndarray]:
+        """The wrist camera's view (``worlddp.envs.wrist``): (depth (S, S) float32 metres along the optical
+        axis, entity ids (S, S) uint8 as ``render_labels``), rendered only when asked for."""
+        renderer = self._wrist_renderer()
+        renderer.enable_depth_rendering()
+        renderer.update_scene(self.data, camera=WRIST_CAMERA)
+        depth = renderer.render().astype(np.float32)
+        renderer.disable_depth_rendering()
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(self.data, camera=WRIST_CAMERA)
+        seg = renderer.render()
+        renderer.disable_segmentation_rendering()
+        geom = np.where(seg[..., 1] == _GEOM_TYPE, seg[..., 0], -1)
+        return depth, self._geom_entity[geom]
+
     # -------------------------------------------------------------------------------- arrangements
     @property
     def object_sampling_bounds(self) -> np.ndarray:
@@ -338,4 +365,7 @@ class Simulator:
         return self.get_state()
 
     def close(self) -> None:
+        wrist = self._wrist_renderers.pop(threading.get_ident(), None)  # a renderer is closed in its own thread
+        if wrist is not None:
+            wrist.close()
         self._env.close()
