@@ -56,8 +56,8 @@ class Method:
     image_size: int | None  # None: states from the simulator (entity-state track), the envs render nothing
     look: str | None
     decode_subgoal: Callable | None = None  # (K, N, d) slots -> (K, g, g) uint8 entity ids
-    subgoal_images: Callable | None = None  # (K, N, d) slots -> (K, 3, H, W) uint8, a pixel decoder's
     info: dict = field(default_factory=dict)
+    subgoal_images: Callable | None = None  # (K, N, d) slots -> (K, 3, H, W) uint8, a pixel decoder's
 
     def to(self, device: str | torch.device) -> Method:
         """Moves the policy to ``device``, and the latent envs of its planners with it (their specs too)."""

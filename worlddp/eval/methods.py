@@ -207,7 +207,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
         trained.look,
         _decoder(trained.encoder),
         info,
-        _subgoal_images(cfg),
+        subgoal_images=_subgoal_images(cfg),
     )
 
 
@@ -252,7 +252,7 @@ def hecrl_method(cfg: DictConfig) -> Method:
         trained.look,
         _decoder(trained.encoder),
         info,
-        _subgoal_images(cfg),
+        subgoal_images=_subgoal_images(cfg),
     )
 
 
