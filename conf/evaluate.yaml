@@ -37,5 +37,9 @@ replan_every: null    # DP actions played per chunk before resampling (null: wor
                       # dp and hecrl the whole chunk)
 inference_steps: 10   # DDIM steps
 compile: false        # torch.compile the DP denoiser (the planner's CDiT step: planner.compile=true)
+grasp_correction: null  # the wrist-camera grasp correction between the policy and the env (worlddp.policy.grasp):
+                        # null: on for method=worlddp (the paper's WorldDP), off for the baselines; false: the
+                        # "w/o GC" row (row=wo_gc)
+grasp: {}             # its parameters, e.g. {reach: 0.03, max_steps: 6} (GraspCorrectionConfig's fields and defaults)
 seed: 0
 threads: 1

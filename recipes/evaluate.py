@@ -20,17 +20,15 @@ from omegaconf import DictConfig, OmegaConf
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.eval.harness import evaluate_method
-from worlddp.eval.methods import METHODS, episode_budget, episode_suite
+from worlddp.eval.methods import build_method, episode_budget, episode_suite
 from worlddp.eval.report import results_markdown
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
-    if cfg.method.name not in METHODS:
-        raise ValueError(f"method={cfg.method.name!r} is not one of {', '.join(METHODS)}")
     torch.set_num_threads(cfg.threads)
     out_dir = Path(HydraConfig.get().runtime.output_dir)
-    method = METHODS[cfg.method.name](cfg)
+    method = build_method(cfg)
     suite = episode_suite(cfg, cfg.task)
     budget = episode_budget(cfg, suite)
     metrics = evaluate_method(

@@ -136,6 +136,7 @@ def test_the_entity_state_pipeline_renders_nothing_and_reports_worlddp_and_dp(tm
         "suite-cube-single-trajectory",
         "eval-cube-single-trajectory-worlddp-pf",
         "eval-cube-single-trajectory-dp",
+        "eval-cube-single-trajectory-wo_gc",
     ]
     assert not (root / "data" / "renditions").exists() and [
         p.name[:9] for p in (root / "data" / "slots").iterdir()
@@ -147,6 +148,11 @@ def test_the_entity_state_pipeline_renders_nothing_and_reports_worlddp_and_dp(tm
         and not list((root / "eval-cube-single-trajectory-worlddp-pf").glob("*.gif"))
     )
     assert (root / "evaluate_wm" / "rollout.png").exists() and "| WorldDP |" in (root / "report.md").read_text()
+    ablation = json.loads((root / "eval-cube-single-trajectory-wo_gc" / "metrics.json").read_text())
+    assert metrics["grasp_correction"] and not ablation["grasp_correction"], "on for WorldDP, off in its ablation"
+    assert ablation["label"] == "WorldDP w/o GC" and ablation["episodes"] == metrics["episodes"]
+    assert {"grasp_attempts", "grasps_held", "grasp_corrections"} <= set(metrics["per_episode"][0])
+    assert "## Grasps" in (root / "report.md").read_text()
 
 
 @pytest.mark.parametrize(

@@ -20,3 +20,4 @@ suites:                                                     # evaluation suites:
   layout: [episodes=6]                                      # random layouts of start and goal (the first 6 of 50)
 planners: [pf, cem]                                          # WorldDP rows; DP40 is always evaluated too
 also_evaluate: []                                            # more tasks to evaluate the same models on
+ablations: [wo_gc]                                           # conf/row/ rows also evaluated on every suite: WorldDP w/o the grasp correction

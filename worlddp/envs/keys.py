@@ -23,6 +23,17 @@ episode_index          (1,)                   int64    index of the episode in t
 ("privileged", ...)                                    simulator and object state (below)
 =====================  =====================  =======  ===========================================
 
+With ``worlddp.envs.wrist.WristCamera`` appended (the grasp correction's env side), S = 32:
+
+======================== ======== ======== ===============================================
+("wrist", "request")     (1,)     bool     input: render the wrist view after this step
+("wrist", "depth")       (S, S)   float32  wrist depth, metres along the optical axis
+("wrist", "labels")      (S, S)   uint8    entity ids (0 robot, 1 background, 2.. objects)
+("wrist", "camera_pos")  (3,)     float32  the wrist camera's world position
+("wrist", "camera_rot")  (3, 3)   float32  its world rotation (columns: x, y, z axes)
+("wrist", "seen")        (1,)     bool     the view was rendered for this observation
+======================== ======== ======== ===============================================
+
 An env made with ``render=False`` has no ``pixels``, ``goal_pixels`` or ``entity_masks`` (the entity-state
 track needs physics only).
 
@@ -46,6 +57,13 @@ GRIPPER_STATE = "gripper_state"
 ENTITY_STATE = "entity_state"
 GOAL_ENTITY_STATE = "goal_entity_state"
 EPISODE_INDEX = "episode_index"
+
+WRIST_REQUEST = ("wrist", "request")
+WRIST_DEPTH = ("wrist", "depth")
+WRIST_LABELS = ("wrist", "labels")
+WRIST_CAMERA_POS = ("wrist", "camera_pos")
+WRIST_CAMERA_ROT = ("wrist", "camera_rot")
+WRIST_SEEN = ("wrist", "seen")
 
 PRIVILEGED = "privileged"
 QPOS = (PRIVILEGED, "qpos")

@@ -328,6 +328,12 @@ class Simulator:
         geom = np.where(seg[..., 1] == _GEOM_TYPE, seg[..., 0], -1)
         return depth, self._geom_entity[geom]
 
+    def wrist_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The wrist camera's world pose from the forward kinematics: position (3,) and rotation (3, 3), whose
+        columns are the camera's x (image right), y (image up) and z (backwards from the view) axes."""
+        camera = self.model.camera(WRIST_CAMERA).id
+        return self.data.cam_xpos[camera].copy(), self.data.cam_xmat[camera].reshape(3, 3).copy()
+
     # -------------------------------------------------------------------------------- arrangements
     @property
     def object_sampling_bounds(self) -> np.ndarray:

@@ -31,6 +31,7 @@ from worlddp.eval.diagnostics import (
     failure_level,
     summarise_diagnostics,
 )
+from worlddp.eval.grasps import grasp_diagnostics, summarise_grasps
 from worlddp.figures import line_chart, save_episode_video
 from worlddp.policy.keys import IS_INIT, PLAN_SECONDS, SUBGOAL
 
@@ -52,7 +53,7 @@ class Method:
     name: str
     task: str
     policy: TensorDictModuleBase
-    primer: object  # a TensorDictPrimer for the policy state
+    env_transform: object  # what the policy needs on its env: its state's primer (and e.g. the wrist camera)
     image_size: int | None  # None: states from the simulator (entity-state track), the envs render nothing
     look: str | None
     decode_subgoal: Callable | None = None  # (K, N, d) slots -> (K, g, g) uint8 entity ids
@@ -79,11 +80,12 @@ UNRENDERED_SIZE = 64  # the simulator's image size when it never renders
 
 
 class _EnvFactory:
-    """Picklable env constructor for collector workers (the method's env settings and policy-state
-    primer, every ``stride``-th suite episode from ``start``)."""
+    """Picklable env constructor for collector workers (the method's env settings and env transform,
+    every ``stride``-th suite episode from ``start``)."""
 
     def __init__(self, method: Method, suite: EpisodeSuite, budget: int, start: int, stride: int, seed: int):
-        self.task, self.image_size, self.look, self.primer = method.task, method.image_size, method.look, method.primer
+        self.task, self.image_size, self.look = method.task, method.image_size, method.look
+        self.transform = method.env_transform
         self.suite, self.budget, self.start, self.stride, self.seed = suite, budget, start, stride, seed
 
     def __call__(self):
@@ -100,7 +102,7 @@ class _EnvFactory:
             suite_start=self.start,
             suite_stride=self.stride,
         )
-        env.append_transform(self.primer.clone())
+        env.append_transform(self.transform.clone())
         return env
 
 
@@ -175,16 +177,20 @@ def run_episodes(
 def _record(episode: TensorDictBase, index: int, suite: EpisodeSuite) -> dict:
     last = episode[-1]["next"]
     plans = episode.get(PLAN_SECONDS, None)
-    record = {
-        "episode": index,
-        "category": suite[index].category,
-        "success": bool(last[keys.SUCCESS].item()),
-        "success_ogbench": bool(last[keys.SUCCESS_OGBENCH].item()),
-        "cubes_placed": int(last[keys.CUBES_PLACED].item()),
-        "buttons_match": bool(last[keys.BUTTONS_MATCH].item()),
-        "steps": episode.shape[0],
-        "plan_seconds": [] if plans is None else [float(s) for s in plans.flatten() if s > 0],
-    } | episode_diagnostics(episode, suite.task)
+    record = (
+        {
+            "episode": index,
+            "category": suite[index].category,
+            "success": bool(last[keys.SUCCESS].item()),
+            "success_ogbench": bool(last[keys.SUCCESS_OGBENCH].item()),
+            "cubes_placed": int(last[keys.CUBES_PLACED].item()),
+            "buttons_match": bool(last[keys.BUTTONS_MATCH].item()),
+            "steps": episode.shape[0],
+            "plan_seconds": [] if plans is None else [float(s) for s in plans.flatten() if s > 0],
+        }
+        | episode_diagnostics(episode, suite.task)
+        | grasp_diagnostics(episode, suite.task)
+    )
     record["failure_level"] = failure_level(record)
     return record
 
@@ -204,7 +210,7 @@ def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
             out[f"episodes_{category}"] = len(rows)
     if task == "scene-composite":
         out["button_press"] = rate(records, "buttons_match")
-    out |= summarise_diagnostics(records)
+    out |= summarise_diagnostics(records) | summarise_grasps(records)
     plans = [s for r in records for s in r["plan_seconds"]]
     out["plans"] = len(plans)
     out["plan_seconds_median"] = statistics.median(plans) if plans else None

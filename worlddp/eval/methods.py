@@ -6,11 +6,17 @@
 * ``hecrl``: HECRL*, subgoals from a diffusion model over slots, tracked by the diffusion policy.
 * ``mpc``: WorldDP "w/o DP", the planner optimising raw action chunks, played open loop.
 * ``dinowm`` / ``lewm``: flat CEM over raw action chunks on a patch-state / LeWM world model.
+
+``build_method`` builds one and puts the wrist-camera grasp correction between its policy and the env
+(``grasp_correction``: on for WorldDP's rows by default, as in the paper; false gives the "w/o GC" row).
 """
 
 from __future__ import annotations
 
+from dataclasses import fields, replace
+
 from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import Compose
 
 from worlddp.data.play_suite import play_suite
 from worlddp.data.slots import run_slot_card
@@ -27,6 +33,7 @@ from worlddp.eval.harness import Method
 from worlddp.planning import PlannerConfig, make_planner
 from worlddp.planning.models import TrainedWorldModel
 from worlddp.policy import ChunkExecutor, TrainedPolicy
+from worlddp.policy.grasp import GraspCorrected, GraspCorrection, GraspCorrectionConfig, graspable_entities
 from worlddp.policy.hierarchical import (
     DEFAULT_STAGES,
     GeneratedSubgoals,
@@ -310,3 +317,42 @@ METHODS = {
     "dinowm": mpc_method,
     "lewm": mpc_method,
 }
+
+
+GRASP_CORRECTED_BY_DEFAULT = ("worlddp",)  # the paper corrects WorldDP's grasps; the baselines run as published
+
+
+def grasp_correction_on(cfg: DictConfig) -> bool:
+    """``grasp_correction`` true / false, or null: on for the methods of ``GRASP_CORRECTED_BY_DEFAULT``."""
+    chosen = cfg.get("grasp_correction")
+    return cfg.method.name in GRASP_CORRECTED_BY_DEFAULT if chosen is None else bool(chosen)
+
+
+def with_grasp_correction(method: Method, correction: GraspCorrection) -> Method:
+    """The method with ``correction`` between its policy and the env (and the wrist camera on its env)."""
+    return replace(
+        method,
+        policy=GraspCorrected(method.policy, correction),
+        env_transform=Compose(method.env_transform.clone(), correction.env_transform()),
+        info=method.info | {"grasp_correction": True, "grasp": vars(correction.cfg)},
+    )
+
+
+def build_method(cfg: DictConfig) -> Method:
+    """The method ``cfg.method.name`` from its trained runs, grasp-corrected where ``grasp_correction_on``."""
+    if cfg.method.name not in METHODS:
+        raise ValueError(f"method={cfg.method.name!r} is not one of {', '.join(METHODS)}")
+    method = METHODS[cfg.method.name](cfg)
+    if not grasp_correction_on(cfg):
+        return replace(method, info=method.info | {"grasp_correction": False})
+    return with_grasp_correction(method, GraspCorrection(graspable_entities(cfg.task), grasp_config(cfg)))
+
+
+def grasp_config(cfg: DictConfig) -> GraspCorrectionConfig:
+    """``grasp: {...}`` as a ``GraspCorrectionConfig``; a key it does not have is refused by name."""
+    given = {} if cfg.get("grasp") is None else OmegaConf.to_container(cfg.grasp, resolve=True)
+    unknown = sorted(set(given) - {f.name for f in fields(GraspCorrectionConfig)})
+    if unknown:
+        known = ", ".join(f.name for f in fields(GraspCorrectionConfig))
+        raise ValueError(f"grasp: unknown key(s) {unknown}; the grasp correction's parameters are {known}")
+    return GraspCorrectionConfig(**given)

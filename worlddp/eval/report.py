@@ -7,6 +7,7 @@ import json
 import statistics
 from pathlib import Path
 
+from worlddp.eval.grasps import LIFT
 from worlddp.figures import bar_chart
 
 SUMMARY_KEYS = (
@@ -24,6 +25,12 @@ SUMMARY_KEYS = (
     "median_tracking_ratio",
     "median_plan_ratio",
     "failures",
+    "grasp_attempts",
+    "grasps_held",
+    "grasp_hold_rate",
+    "episodes_with_held_grasp",
+    "grasp_corrections",
+    "grasp_correction_steps",
     "plans",
     "plan_seconds_median",
     "plan_seconds_max",
@@ -47,8 +54,8 @@ def episode_table(records: list[dict]) -> str:
     """One row per episode: success, the scored objects' distances, tracking and plan ratios, failure level."""
     lines = [
         "| episode | success | any step | initial | final | best | median tracking / move | median plan ratio | "
-        "failed at |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "grasps held / attempts (corrections) | failed at |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in records:
         tracking = [err / move for err, move in r.get("tracking", []) if move > 0]
@@ -61,6 +68,7 @@ def episode_table(records: list[dict]) -> str:
             _distances(r["best_distance"]),
             _median(tracking),
             _median(r.get("plan_ratios", [])),
+            f"{r['grasps_held']} / {r['grasp_attempts']} ({r['grasp_corrections']})" if "grasp_attempts" in r else "–",
             r.get("failure_level") or "–",
         ]
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
@@ -120,6 +128,7 @@ ROW_ORDER = (  # the paper's layout: baselines, WorldDP, then its ablations
     "WorldDP",
     "WorldDP w/o PF (CEM)",
     "WorldDP w/o CP",
+    "WorldDP w/o GC",
     "WorldDP w/o DP",
     "WorldDP w/o OCE",
     "WorldDP, image-embedding cost",
@@ -135,7 +144,8 @@ def method_label(metrics: dict) -> str:
         return f"DP{metrics.get('policy_horizon', '')}"
     if metrics["method"] == "worlddp":
         planner = metrics.get("planner", "?")
-        return "WorldDP" if planner == "pf" else f"WorldDP w/o PF ({planner.upper()})"
+        label = "WorldDP" if planner == "pf" else f"WorldDP w/o PF ({planner.upper()})"
+        return label + (" w/o GC" if metrics.get("grasp_correction") is False else "")
     return BASELINE_NAMES.get(metrics["method"], metrics["method"])
 
 
@@ -212,6 +222,25 @@ def paper_layout_table(runs: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def grasp_table(runs: list[dict]) -> str:
+    """Per run: success, grasp attempts, held grasps (per attempt and per episode) and grasp corrections."""
+    lines = [
+        "| run | task | grasp correction | episodes | success | grasp attempts | held | held / attempt "
+        "| episodes with a held grasp | corrections (steps) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        if r.get("grasp_attempts") is None:
+            continue  # metrics written before the grasp diagnostics
+        rate = "–" if r.get("grasp_hold_rate") is None else f"{r['grasp_hold_rate']:.2f}"
+        lines.append(
+            f"| {method_label(r)} | {r['task']} | {'on' if r.get('grasp_correction') else 'off'} | {r['episodes']} | "
+            f"{r['success']:.2f} | {r['grasp_attempts']} | {r['grasps_held']} | {rate} | "
+            f"{r['episodes_with_held_grasp']:.2f} | {r['grasp_corrections']} ({r['grasp_correction_steps']}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def write_report(run_dirs: list[Path], out_dir: Path) -> str:
     runs = gather(run_dirs)
     if not runs:
@@ -224,7 +253,9 @@ def write_report(run_dirs: list[Path], out_dir: Path) -> str:
         f"Success rate (%), paper criterion, {len(runs)} runs\n\n{text}\n"
         "In the paper's layout (trajectory suites; in brackets the paper's own numbers, 224 px, 50 "
         f"episodes):\n\n{layout}\n"
-        f"Where the episodes fail:\n\n{diagnostics_table(runs)}"
+        f"Where the episodes fail:\n\n{diagnostics_table(runs)}\n"
+        f"Grasps (an attempt: the executed action starts closing an open gripper; held: a touched cube rose "
+        f"{LIFT * 100:.0f} cm):\n\n{grasp_table(runs)}"
     )
     names = [f"{label} / {task}" for label, row in table.items() for task in row]
     values = [row[task] / 100 for row in table.values() for task in row]

@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from worlddp.eval.report import comparison_table, diagnostics_table, gather
+from worlddp.eval.grasps import HOLD_WINDOW, LIFT
+from worlddp.eval.report import comparison_table, diagnostics_table, gather, grasp_table
 from worlddp.figures import bar_chart, line_chart
 from worlddp.pipeline.stages import STAGE_CARD
 
@@ -74,6 +75,14 @@ def write_pipeline_report(root: Path, experiment: str) -> Path:
             "imagined and the real states part ways); `policy` for DP alone (worlddp.eval.diagnostics).",
             "",
             diagnostics_table(runs),
+            "",
+            "## Grasps",
+            "",
+            "An attempt: the executed action starts closing an open gripper; held: a cube the gripper touches rose "
+            f"{LIFT * 100:.0f} cm within {HOLD_WINDOW} steps (worlddp.eval.grasps); corrections: the wrist-camera "
+            "grasp correction's corrective moves.",
+            "",
+            grasp_table(runs),
         ]
         lines += [
             f"![{Path(r['run']).name}]({Path(r['run']).name}/distance.png)"

@@ -136,6 +136,14 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
                     )
                 )
             stages.append(Stage(f"eval-{task}-{suite}-dp", "evaluate.py", [*common, "method=dp"]))
+            for row in exp.get("ablations") or []:  # conf/row/ rows on this pipeline's runs, same episodes
+                stages.append(
+                    Stage(
+                        f"eval-{task}-{suite}-{row}",
+                        "evaluate.py",
+                        [f"task={task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate],
+                    )
+                )
     if exp.get("table") is not None:
         if states_of(exp) == "entities":
             raise ValueError("experiment.table trains the pixel baselines (patch states, LeWM): it needs states: slots")
