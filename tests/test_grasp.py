@@ -15,7 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
 
 from worlddp.envs import keys, make_env
-from worlddp.eval.grasps import grasp_diagnostics
+from worlddp.eval.grasps import correction_picture, correction_steps, grasp_diagnostics
 from worlddp.policy.grasp import (
     CORRECTED,
     OFFSET,
@@ -100,6 +100,9 @@ def test_the_correction_moves_an_offset_gripper_to_the_cube_centre_within_its_bo
     assert rollout[-1]["next", keys.GRIPPER_STATE].item() > 0.2, "and the closing went on"
     seen = rollout["next", keys.WRIST_SEEN].squeeze(-1)
     assert torch.equal(seen, rollout[keys.WRIST_REQUEST].squeeze(-1)), "the camera rendered when asked, only"
+    assert correction_steps(rollout) == (first, int(moves.nonzero()[-1]))
+    picture = correction_picture(rollout, "cube-single", image_size=64)
+    assert picture.size[0] > 3 * 160 and picture.getextrema()[0][1] > 0, "main and wrist camera, before and after"
     env.close()
 
 

@@ -233,3 +233,26 @@ def line_chart(
             draw.ellipse((x - 2, y - 2, x + 2, y + 2), fill=colour)
         draw.text((pad, height + k * label_h + 2), f"{name}: last {ys[-1]:.3f}" if ys else name, fill=colour)
     return sheet
+
+
+def depth_image(depth: np.ndarray, far: float | None = None) -> np.ndarray:
+    """(H, W) metres -> (H, W, 3) uint8 grey, near bright (0 .. ``far``, default the view's largest depth)."""
+    far = float(depth.max()) if far is None else far
+    grey = (255 * (1 - np.clip(depth / max(far, 1e-6), 0, 1))).astype(np.uint8)
+    return np.repeat(grey[..., None], 3, axis=-1)
+
+
+def panel_sheet(title: str, rows: list[list[tuple[np.ndarray, str]]], size: int = 160) -> Image.Image:
+    """Rows of captioned (H, W, 3) uint8 panels, each shown at ``size`` pixels; a None panel is left blank."""
+    pad, text_h = 6, 14
+    columns = max(len(row) for row in rows)
+    sheet = Image.new("RGB", (columns * (size + pad) + pad, text_h + len(rows) * (size + text_h + pad) + pad), "white")
+    draw = ImageDraw.Draw(sheet)
+    draw.text((pad, 2), title, fill="black")
+    for r, row in enumerate(rows):
+        for c, (panel, caption) in enumerate(row):
+            x, y = pad + c * (size + pad), text_h + pad + r * (size + text_h + pad)
+            if panel is not None:
+                sheet.paste(Image.fromarray(panel).resize((size, size), Image.NEAREST), (x, y))
+            draw.text((x, y + size + 1), caption, fill="black")
+    return sheet

@@ -6,15 +6,19 @@
   is at least ``LIFT`` above its height at the attempt (it was lifted, not pushed);
 * **corrections**: the grasp correction's corrective moves (``("gc", "corrected")``), counted as runs of
   consecutive steps, and in steps.
+
+``correction_picture`` shows an episode's first correction through the main and the wrist camera.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 
-from worlddp.envs import get_task, keys
-from worlddp.policy.grasp import CORRECTED, GRIPPER, GraspCorrectionConfig
+from worlddp.envs import SimState, get_task, keys
+from worlddp.figures import ENTITY_PALETTE, depth_image, panel_sheet
+from worlddp.policy.grasp import CORRECTED, GRIPPER, OFFSET, GraspCorrectionConfig
 
 LIFT = 0.02  # metres above the cube's height at the attempt
 HOLD_WINDOW = 40  # env steps after an attempt in which the lift must happen
@@ -63,3 +67,67 @@ def summarise_grasps(records: list[dict]) -> dict:
         "grasp_corrections": sum(r["grasp_corrections"] for r in records),
         "grasp_correction_steps": sum(r["grasp_correction_steps"] for r in records),
     }
+
+
+CORRECTION_KEYS = [  # what the picture of a correction needs of an episode
+    CORRECTED,
+    OFFSET,
+    ("next", keys.WRIST_DEPTH),
+    ("next", keys.WRIST_LABELS),
+    ("next", keys.QPOS),
+    ("next", keys.QVEL),
+    ("next", keys.BUTTON_STATES),  # scene tasks
+]
+
+
+def correction_steps(episode: TensorDictBase) -> tuple[int, int] | None:
+    """(first, last) step of the episode's first run of corrective moves, or None if it has none."""
+    corrected = episode.get(CORRECTED, None)
+    if corrected is None or not corrected.any():
+        return None
+    flags = corrected[:, 0].bool()
+    first = int(flags.nonzero()[0])
+    after = (~flags[first:]).nonzero()
+    last = first + (int(after[0]) - 1 if len(after) else len(flags) - first - 1)
+    return first, last
+
+
+def correction_picture(episode: TensorDictBase, task: str, image_size: int = 224, close_steps: int = 3):
+    """The first correction of an episode: the main camera and the wrist camera (depth, entity ids) before it
+    and after it, and the main camera once the gripper closed; None if the episode corrected nothing."""
+    steps = correction_steps(episode)
+    if steps is None:
+        return None
+    first, last = steps
+    sim = get_task(task).make_simulator(image_size, "faithful")
+
+    def main_camera(step: TensorDictBase) -> np.ndarray:
+        buttons = step.get(keys.BUTTON_STATES, None)
+        qpos, qvel = step[keys.QPOS].double().numpy(), step[keys.QVEL].double().numpy()
+        sim.set_state(SimState(qpos, qvel, None if buttons is None else buttons.numpy()))
+        return sim.render()
+
+    closed = min(len(episode) - 1, last + 1 + close_steps)
+    before = episode[first - 1]["next"] if first > 0 else episode[first]  # the view the first move was read from
+    after = episode[last]["next"]  # the view read after the last move
+    rows = [
+        [
+            (main_camera(before), f"main camera, step {first}"),
+            (main_camera(after), f"after {last - first + 1} moves"),
+            (main_camera(episode[closed]["next"]), "gripper closed"),
+        ],
+        [
+            (depth_image(before[keys.WRIST_DEPTH].numpy()), "wrist depth, before"),
+            (depth_image(after[keys.WRIST_DEPTH].numpy()), "wrist depth, after"),
+            (None, ""),
+        ],
+        [
+            (ENTITY_PALETTE[before[keys.WRIST_LABELS].numpy()].astype(np.uint8), "wrist entity ids, before"),
+            (ENTITY_PALETTE[after[keys.WRIST_LABELS].numpy()].astype(np.uint8), "wrist entity ids, after"),
+            (None, ""),
+        ],
+    ]
+    sim.close()
+    offset = episode[first][OFFSET] * 1000
+    title = f"{task}: grasp correction, estimated offset ({offset[0]:.1f}, {offset[1]:.1f}) mm at step {first}"
+    return panel_sheet(title, rows)

@@ -31,7 +31,7 @@ from worlddp.eval.diagnostics import (
     failure_level,
     summarise_diagnostics,
 )
-from worlddp.eval.grasps import grasp_diagnostics, summarise_grasps
+from worlddp.eval.grasps import CORRECTION_KEYS, correction_picture, grasp_diagnostics, summarise_grasps
 from worlddp.figures import line_chart, save_episode_video
 from worlddp.policy.keys import IS_INIT, PLAN_SECONDS, SUBGOAL
 
@@ -123,6 +123,14 @@ class EpisodeSeeding(TensorDictModuleBase):
         return tensordict
 
 
+@dataclass
+class Kept:
+    """Episodes ``run_episodes`` keeps beyond their records: frames for videos, one grasp correction."""
+
+    videos: dict = field(default_factory=dict)  # suite index -> the episode's frames
+    correction: TensorDictBase | None = None  # the first episode with a grasp correction (CORRECTION_KEYS)
+
+
 def run_episodes(
     method: Method,
     suite: EpisodeSuite,
@@ -135,9 +143,9 @@ def run_episodes(
     options: dict | None = None,
     device: str | None = None,
 ):
-    """(one record per suite episode, the first ``video_episodes`` episodes' frames) from ``workers``
-    collector workers of a ``worlddp.collectors`` backend; the policy is moved to and runs on ``device``
-    (default: where it is), the envs on the CPU."""
+    """(one record per suite episode, ``Kept``: the first ``video_episodes`` episodes' frames and the first
+    episode with a grasp correction) from ``workers`` collector workers of a ``worlddp.collectors``
+    backend; the policy is moved to and runs on ``device`` (default: where it is), the envs on the CPU."""
     count = len(suite)
     if not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers={workers!r} must be a whole number >= 1 (collector worker processes)")
@@ -155,7 +163,7 @@ def run_episodes(
         options=options,
         policy_device=device,
     )
-    records, videos = {}, {}
+    records, kept = {}, Kept()
     bar = tqdm(total=count, desc=f"{method.name} episodes", unit="ep", disable=not progress)
     try:
         for batch in collector:
@@ -167,11 +175,13 @@ def run_episodes(
                 bar.update(1)
                 if index < video_episodes and keys.PIXELS in episode.keys():  # no video without images
                     keep = [k for k in [*VIDEO_KEYS, SUBGOAL] if k in episode.keys(True, True)]
-                    videos[index] = episode.select(*keep).clone()
+                    kept.videos[index] = episode.select(*keep).clone()
+                if kept.correction is None and records[index]["grasp_corrections"]:
+                    kept.correction = episode.select(*CORRECTION_KEYS, strict=False).clone()
     finally:
         bar.close()
         collector.shutdown()
-    return [records[i] for i in sorted(records)], videos
+    return [records[i] for i in sorted(records)], kept
 
 
 def _record(episode: TensorDictBase, index: int, suite: EpisodeSuite) -> dict:
@@ -231,7 +241,7 @@ def evaluate_method(
     device: str | None = None,
 ) -> dict:
     began = time.perf_counter()
-    records, frames = run_episodes(
+    records, kept = run_episodes(
         method, suite, budget, workers, seed, videos, backend=backend, options=options, device=device
     )
     wall = time.perf_counter() - began
@@ -247,10 +257,12 @@ def evaluate_method(
     num_cubes = sum(name.startswith("cube") for name in get_task(method.task).objects)
     metrics |= summarise(records, method.task, num_cubes)
     metrics |= {"device": device_name(device), "wall_seconds": wall, "per_episode": records}
-    for index, episode in frames.items():
+    for index, episode in kept.videos.items():
         save_episode_video(
             episode, out_dir / f"episode_{index:03d}.gif", method.decode_subgoal, subgoal_images=method.subgoal_images
         )
+    if kept.correction is not None:
+        correction_picture(kept.correction, method.task).save(out_dir / "grasp_correction.png")
     distance_plot(records[:DISTANCE_PLOT_EPISODES], method.task).save(out_dir / "distance.png")
     return metrics
 
