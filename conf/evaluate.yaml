@@ -5,7 +5,7 @@ defaults:
   - planner: pf
   - method: worlddp   # conf/method/: worlddp | dp | hecrl | mpc (w/o DP) | dinowm | lewm
   - _self_
-  - optional row: null  # conf/row/: a paper row (method, planner and runs under `runs`), over the keys above
+  - row: null  # conf/row/: a paper row (method, planner and runs under `runs`), over the keys above
 
 task: cube-single     # the task evaluated (its suite, budget, success criteria, planner table row)
 label: null           # the method's name in tables (null: from the method and its settings)

@@ -173,3 +173,11 @@ def test_the_state_experiments_pass_their_dry_run_with_ten_times_the_tiny_frames
     assert frames(exp) >= 10 * frames(tiny)
     rows = dry_run(exp, log=lambda line: None)
     assert not any(r["stage"] == "oce" for r in rows) and any(r["stage"] == "dynamics" for r in rows)
+
+
+def test_a_misspelt_ablation_row_is_refused_by_the_dry_run():
+    from worlddp.pipeline.dry_run import composed, dry_run
+
+    exp = composed("pipeline", ["experiment=state-micro", "experiment.ablations=[wo_gcc]"]).experiment
+    with pytest.raises(Exception, match="row/wo_gcc"):
+        dry_run(exp, log=lambda *_: None)

@@ -152,6 +152,8 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
                     "batch": 0,
                 }
             )
+    for row in exp.get("ablations") or []:  # composing the row's evaluation refuses a row conf/row/ lacks
+        composed("evaluate", [f"task={exp.task}", f"row={row}", "runs=DRY", *exp.evaluate])
     log(
         f"experiment {exp.name}: task {exp.task}, {states}, episodes of {episode_len} steps — every model built, "
         "settings agree"
