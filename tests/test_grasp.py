@@ -195,9 +195,9 @@ def test_a_grasp_corrected_worlddp_runs_under_collector_workers_with_grasp_recor
     method = with_grasp_correction(plain, GraspCorrection(graspable_entities("cube-single"), CFG))
     assert method.info["grasp_correction"] and isinstance(method.policy, GraspCorrected)
     suite = generate_suite("cube-single", 2, seed=5)
-    one, _ = run_episodes(method, suite, budget=6, workers=1, seed=3, progress=False)
-    two, _ = run_episodes(method, suite, budget=6, workers=2, seed=3, progress=False)
-    assert _untimed(one) == _untimed(two)
+    one, _ = run_episodes(method, suite, budget=6, workers=1, seed=3, progress=False)  # a TorchRL Collector
+    two, _ = run_episodes(method, suite, budget=6, workers=2, seed=3, progress=False)  # a MultiSyncCollector
+    assert _untimed(one) == _untimed(two), "the env transform travels to worker processes"
     assert {"grasp_attempts", "grasps_held", "grasp_corrections", "grasp_correction_steps"} <= set(one[0])
     summary = summarise(one, "cube-single", 1)
     assert summary["grasp_attempts"] == sum(r["grasp_attempts"] for r in one)

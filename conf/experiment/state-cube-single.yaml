@@ -10,9 +10,9 @@ backbone: []
 oce: []
 # The world model: 5 frames at random increasing steps in 100; the CDiT gets a 128-wide embedding of the 9-d tokens.
 dynamics: [batch_size=64, threads=2, dynamics.window=100, dynamics.hidden=128, dynamics.depth=6, action_encoder.hidden=64,
-           action_encoder.depth=2, action_encoder.heads=2, train.steps=2000, train.lr=3e-4, train.final_lr=1e-7, train.eval_every=1000]
+           action_encoder.depth=2, action_encoder.heads=2, train.steps=3000, train.lr=3e-4, train.final_lr=1e-7, train.eval_every=1000]
 contact: [batch_size=256, threads=2, train.steps=1000, train.eval_every=250]
-policy: [policy=dp40, policy.hidden=128, policy.depth=4, batch_size=64, threads=2, train.steps=5500, train.lr=3e-4,
+policy: [policy=dp40, policy.hidden=128, policy.depth=4, batch_size=64, threads=2, train.steps=4000, train.lr=3e-4,
          train.final_lr=1e-6, train.weight_decay=1e-6, train.eval_every=1000]
 evaluate_wm: []                                             # the planner's moves: 3 x 33 steps
 evaluate: [workers=2, videos=0, planner.optim_steps=10]     # L = 10 (paper: 20) to fit the hour; no images, so no videos
@@ -20,4 +20,4 @@ suites:
   trajectory: [episodes=50]                                 # the paper's protocol: the state 100 steps later in held-out play
 planners: [pf]                                              # WorldDP (PF); DP40 is always evaluated too
 also_evaluate: []
-ablations: [wo_gc]                                           # conf/row/ rows also evaluated on every suite: WorldDP w/o the grasp correction
+ablations: []                                               # conf/row/ rows also evaluated on every suite (e.g. [wo_gc]: about 12 more minutes)

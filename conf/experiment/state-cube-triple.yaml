@@ -12,4 +12,3 @@ dynamics: [batch_size=64, threads=2, dynamics.window=100, dynamics.hidden=128, d
 policy: [policy=dp40, policy.hidden=128, policy.depth=4, batch_size=64, threads=2, train.steps=3000, train.lr=3e-4,
          train.final_lr=1e-6, train.weight_decay=1e-6, train.eval_every=1000]
 evaluate: [workers=2, videos=0, planner.optim_steps=5]     # L = 5 (paper: 10): three times the steps of cube-single per episode
-ablations: [wo_gc]                                           # conf/row/ rows also evaluated on every suite: WorldDP w/o the grasp correction
