@@ -70,6 +70,7 @@ def summarise_grasps(records: list[dict]) -> dict:
 
 
 CORRECTION_KEYS = [  # what the picture of a correction needs of an episode
+    keys.EPISODE_INDEX,
     CORRECTED,
     OFFSET,
     ("next", keys.WRIST_DEPTH),
@@ -129,5 +130,7 @@ def correction_picture(episode: TensorDictBase, task: str, image_size: int = 224
     ]
     sim.close()
     offset = episode[first][OFFSET] * 1000
-    title = f"{task}: grasp correction, estimated offset ({offset[0]:.1f}, {offset[1]:.1f}) mm at step {first}"
+    index = episode.get(keys.EPISODE_INDEX, None)
+    where = f"episode {int(index[0])}, " if index is not None else ""
+    title = f"{task}: grasp correction, {where}estimated offset ({offset[0]:.1f}, {offset[1]:.1f}) mm at step {first}"
     return panel_sheet(title, rows)
