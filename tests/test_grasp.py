@@ -18,6 +18,7 @@ from worlddp.envs import keys, make_env
 from worlddp.eval.grasps import correction_picture, correction_steps, grasp_diagnostics
 from worlddp.policy.grasp import (
     CORRECTED,
+    NOTHING_IN_REACH,
     OFFSET,
     TRANSLATION_SCALE,
     GraspCorrected,
@@ -88,6 +89,7 @@ def test_the_correction_moves_an_offset_gripper_to_the_cube_centre_within_its_bo
     assert moves.any(), "then it moves"
     step = actions[moves][:, :2].norm(dim=-1) * TRANSLATION_SCALE
     assert (step <= CFG.max_step + 1e-6).all(), "each corrective move is bounded"
+    assert not rollout[NOTHING_IN_REACH].any()
     first = int(moves.nonzero()[0])
     true_offset = cube - rollout[first][keys.EE_POS][:2].numpy()  # the arm settles a little after the drop
     estimate = rollout[first][OFFSET].numpy()
@@ -115,6 +117,7 @@ def test_no_object_in_reach_lets_the_closing_go_on_at_once():
     assert not rollout[CORRECTED].any()
     assert torch.equal(rollout["action"][1], CLOSE), "after one look the policy's closing passes unchanged"
     assert int(rollout[keys.WRIST_REQUEST].sum()) == 1, "one look only"
+    assert rollout[NOTHING_IN_REACH].squeeze(-1).tolist() == [False, True, False, False], "which found nothing"
     env.close()
 
 
@@ -181,7 +184,13 @@ def test_grasp_diagnostics_count_attempts_corrections_and_held_grasps():
     state = [0.0, 0.0, 0.4, 0.6, 0.6, 0.6, 0.1, 0.0, 0.5, 0.7]
     corrected = [True, False, False, False, False, False, False, False, False, False]
     out = grasp_diagnostics(_episode(z, contact, command, state, corrected), "cube-single")
-    assert out == {"grasp_attempts": 2, "grasps_held": 1, "grasp_corrections": 1, "grasp_correction_steps": 1}
+    assert out == {
+        "grasp_attempts": 2,
+        "grasps_held": 1,
+        "grasp_corrections": 1,
+        "grasp_correction_steps": 1,
+        "grasp_looks_nothing_in_reach": 0,
+    }
 
 
 def test_a_grasp_corrected_worlddp_runs_under_collector_workers_with_grasp_records():

@@ -5,7 +5,8 @@
 * it **held** when, before the next attempt and within ``HOLD_WINDOW`` steps, a cube the gripper touches
   is at least ``LIFT`` above its height at the attempt (it was lifted, not pushed);
 * **corrections**: the grasp correction's corrective moves (``("gc", "corrected")``), counted as runs of
-  consecutive steps, and in steps.
+  consecutive steps, and in steps; and its looks that found no cube within reach (the closing went on
+  where no cube was to be grasped).
 
 ``correction_picture`` shows an episode's first correction through the main and the wrist camera.
 """
@@ -18,7 +19,7 @@ from tensordict import TensorDictBase
 
 from worlddp.envs import SimState, get_task, keys
 from worlddp.figures import ENTITY_PALETTE, depth_image, panel_sheet
-from worlddp.policy.grasp import CORRECTED, GRIPPER, OFFSET, GraspCorrectionConfig
+from worlddp.policy.grasp import CORRECTED, GRIPPER, NOTHING_IN_REACH, OFFSET, GraspCorrectionConfig
 
 LIFT = 0.02  # metres above the cube's height at the attempt
 HOLD_WINDOW = 40  # env steps after an attempt in which the lift must happen
@@ -47,11 +48,13 @@ def grasp_diagnostics(episode: TensorDictBase, task: str, cfg: GraspCorrectionCo
         held += bool((lifted & touching[start:end]).any())
     corrected = episode.get(CORRECTED, None)
     corrected = torch.zeros_like(closing) if corrected is None else corrected[:, 0].bool()
+    nothing = episode.get(NOTHING_IN_REACH, None)
     return {
         "grasp_attempts": len(attempts),
         "grasps_held": held,
         "grasp_corrections": len(_rising(corrected)),
         "grasp_correction_steps": int(corrected.sum()),
+        "grasp_looks_nothing_in_reach": 0 if nothing is None else int(nothing.sum()),
     }
 
 
@@ -66,6 +69,7 @@ def summarise_grasps(records: list[dict]) -> dict:
         "episodes_with_held_grasp": sum(r["grasps_held"] > 0 for r in records) / max(1, len(records)),
         "grasp_corrections": sum(r["grasp_corrections"] for r in records),
         "grasp_correction_steps": sum(r["grasp_correction_steps"] for r in records),
+        "grasp_looks_nothing_in_reach": sum(r.get("grasp_looks_nothing_in_reach", 0) for r in records),
     }
 
 

@@ -31,6 +31,7 @@ SUMMARY_KEYS = (
     "episodes_with_held_grasp",
     "grasp_corrections",
     "grasp_correction_steps",
+    "grasp_looks_nothing_in_reach",
     "plans",
     "plan_seconds_median",
     "plan_seconds_max",
@@ -226,8 +227,8 @@ def grasp_table(runs: list[dict]) -> str:
     """Per run: success, grasp attempts, held grasps (per attempt and per episode) and grasp corrections."""
     lines = [
         "| run | task | grasp correction | episodes | success | grasp attempts | held | held / attempt "
-        "| episodes with a held grasp | corrections (steps) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| episodes with a held grasp | corrections (steps) | looks with no cube in reach |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
         if r.get("grasp_attempts") is None:
@@ -236,7 +237,8 @@ def grasp_table(runs: list[dict]) -> str:
         lines.append(
             f"| {method_label(r)} | {r['task']} | {'on' if r.get('grasp_correction') else 'off'} | {r['episodes']} | "
             f"{r['success']:.2f} | {r['grasp_attempts']} | {r['grasps_held']} | {rate} | "
-            f"{r['episodes_with_held_grasp']:.2f} | {r['grasp_corrections']} ({r['grasp_correction_steps']}) |"
+            f"{r['episodes_with_held_grasp']:.2f} | {r['grasp_corrections']} ({r['grasp_correction_steps']}) | "
+            f"{r.get('grasp_looks_nothing_in_reach', '–')} |"
         )
     return "\n".join(lines) + "\n"
 

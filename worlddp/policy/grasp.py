@@ -40,6 +40,7 @@ PHASE = ("gc", "phase")  # (1,): IDLE; CORRECTING (holding the closing back: loo
 STEPS = ("gc", "steps")  # (1,): env steps of the current phase (CORRECTING: looks and moves; CLOSING: closes)
 CORRECTED = ("gc", "corrected")  # (1,): this step's action is a corrective move
 OFFSET = ("gc", "offset")  # (2,): at a step that read a wrist view, the estimated object centre - pinch (x, y)
+NOTHING_IN_REACH = ("gc", "nothing_in_reach")  # (1,): this step read a wrist view and found no cube within reach
 
 
 @dataclass
@@ -109,7 +110,8 @@ class GraspCorrection(TensorDictModuleBase):
         graspable: entity ids of the objects to align to (``graspable_entities(task)``).
         cfg: thresholds and bounds.
     Reads the policy's ``action``, ``gripper_state``, ``ee_pos`` and the wrist view; writes ``action``
-    (corrected), ``WRIST_REQUEST`` and its state (``PHASE``, ``STEPS``), ``CORRECTED`` and ``OFFSET``.
+    (corrected), ``WRIST_REQUEST`` and its state (``PHASE``, ``STEPS``), ``CORRECTED``, ``OFFSET`` and
+    ``NOTHING_IN_REACH``.
     """
 
     def __init__(self, graspable: list[int], cfg: GraspCorrectionConfig | None = None):
@@ -129,7 +131,7 @@ class GraspCorrection(TensorDictModuleBase):
             PHASE,
             STEPS,
         ]
-        self.out_keys = [ACTION, keys.WRIST_REQUEST, PHASE, STEPS, CORRECTED, OFFSET]
+        self.out_keys = [ACTION, keys.WRIST_REQUEST, PHASE, STEPS, CORRECTED, OFFSET, NOTHING_IN_REACH]
 
     def env_transform(self) -> Compose:
         """Its state (zeros at reset) and the wrist camera, for ``env.append_transform``."""
@@ -150,26 +152,27 @@ class GraspCorrection(TensorDictModuleBase):
         return action
 
     def _step(self, action, closing, phase, steps, view) -> tuple:
-        """One row: (action, request a view, corrective move, phase, steps, offset or None)."""
+        """One row: (action, request a view, corrective move, phase, steps, offset or None, a view read that
+        found no cube in reach)."""
         cfg = self.cfg
         if phase == CLOSING:  # after a correction: close in place while the policy keeps closing
             if action[GRIPPER] > cfg.close_above and steps < cfg.close_steps:
                 held = torch.zeros_like(action)
                 held[GRIPPER] = action[GRIPPER]
-                return held, False, False, CLOSING, steps + 1, None
+                return held, False, False, CLOSING, steps + 1, None, False
             phase, steps = RELEASED, 0
         if not closing:
-            return action, False, False, IDLE, 0, None
+            return action, False, False, IDLE, 0, None, False
         if phase == RELEASED:
-            return action, False, False, RELEASED, steps, None
+            return action, False, False, RELEASED, steps, None, False
         if steps >= cfg.max_steps:  # out of time: the closing goes on
-            return action, False, False, CLOSING, 0, None
+            return action, False, False, CLOSING, 0, None, False
         if view is None:  # hold still and look
-            return torch.zeros_like(action), True, False, CORRECTING, steps + 1, None
+            return torch.zeros_like(action), True, False, CORRECTING, steps + 1, None, False
         offset = object_offset(*view, self.graspable, cfg)
         if offset is None or offset.norm() <= cfg.tolerance:  # nothing to align to, or aligned
-            return action, False, False, CLOSING if steps > 1 else RELEASED, 0, offset
-        return self._move(offset, action), True, True, CORRECTING, steps + 1, offset
+            return action, False, False, CLOSING if steps > 1 else RELEASED, 0, offset, offset is None
+        return self._move(offset, action), True, True, CORRECTING, steps + 1, offset, False
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -180,11 +183,11 @@ class GraspCorrection(TensorDictModuleBase):
         views = [flat(k) for k in (keys.WRIST_DEPTH, keys.WRIST_LABELS, keys.WRIST_CAMERA_POS, keys.WRIST_CAMERA_ROT)]
         pinch = flat(keys.EE_POS)
         request = torch.zeros(len(action), 1, dtype=torch.bool, device=action.device)
-        corrected = torch.zeros_like(request)
+        corrected, nothing = torch.zeros_like(request), torch.zeros_like(request)
         offsets = torch.zeros(len(action), 2, device=action.device)
         for row in range(len(action)):
             view = (*(v[row] for v in views), pinch[row]) if seen[row] else None
-            action[row], request[row], corrected[row], phase[row], steps[row], offset = self._step(
+            action[row], request[row], corrected[row], phase[row], steps[row], offset, nothing[row] = self._step(
                 action[row], bool(closing[row]), int(phase[row]), int(steps[row]), view
             )
             if offset is not None:
@@ -198,6 +201,7 @@ class GraspCorrection(TensorDictModuleBase):
                 STEPS: steps,
                 CORRECTED: corrected,
                 OFFSET: offsets,
+                NOTHING_IN_REACH: nothing,
             },
         )
         return tensordict
