@@ -51,13 +51,25 @@ def _median(values: list[float]) -> str:
     return f"{statistics.median(values):.2f}" if values else "–"
 
 
+def _header(*columns: str) -> list[str]:
+    """A markdown table's heading and separator lines."""
+    return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
 def episode_table(records: list[dict]) -> str:
     """One row per episode: success, the scored objects' distances, tracking and plan ratios, failure level."""
-    lines = [
-        "| episode | success | any step | initial | final | best | median tracking / move | median plan ratio | "
-        "grasps held / attempts (corrections) | failed at |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    lines = _header(
+        "episode",
+        "success",
+        "any step",
+        "initial",
+        "final",
+        "best",
+        "median tracking / move",
+        "median plan ratio",
+        "grasps held / attempts (corrections)",
+        "failed at",
+    )
     for r in records:
         tracking = [err / move for err, move in r.get("tracking", []) if move > 0]
         cells = [
@@ -225,11 +237,19 @@ def paper_layout_table(runs: list[dict]) -> str:
 
 def grasp_table(runs: list[dict]) -> str:
     """Per run: success, grasp attempts, held grasps (per attempt and per episode) and grasp corrections."""
-    lines = [
-        "| run | task | grasp correction | episodes | success | grasp attempts | held | held / attempt "
-        "| episodes with a held grasp | corrections (steps) | looks with no cube in reach |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    lines = _header(
+        "run",
+        "task",
+        "grasp correction",
+        "episodes",
+        "success",
+        "grasp attempts",
+        "held",
+        "held / attempt",
+        "episodes with a held grasp",
+        "corrections (steps)",
+        "looks with no cube in reach",
+    )
     for r in runs:
         if r.get("grasp_attempts") is None:
             continue  # metrics written before the grasp diagnostics

@@ -137,13 +137,7 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
                 )
             stages.append(Stage(f"eval-{task}-{suite}-dp", "evaluate.py", [*common, "method=dp"]))
             for row in exp.get("ablations") or []:  # conf/row/ rows on this pipeline's runs, same episodes
-                stages.append(
-                    Stage(
-                        f"eval-{task}-{suite}-{row}",
-                        "evaluate.py",
-                        [f"task={task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate],
-                    )
-                )
+                stages.append(_row_stage(exp, root, task, suite, row))
     if exp.get("table") is not None:
         if states_of(exp) == "entities":
             raise ValueError("experiment.table trains the pixel baselines (patch states, LeWM): it needs states: slots")
@@ -172,16 +166,16 @@ def _table_stages(exp: DictConfig, root: Path) -> list[Stage]:
         Stage("lewm", "train.py", ["stage=lewm", f"data={data}", f"rendition={rendition}", *t.lewm]),
     ]
     for suite in exp.suites:
-        manifest = suite_manifest(root, exp.task, suite)
         for row in t.rows:
-            stages.append(
-                Stage(
-                    f"eval-{exp.task}-{suite}-{row}",
-                    "evaluate.py",
-                    [f"task={exp.task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate],
-                )
-            )
+            stages.append(_row_stage(exp, root, exp.task, suite, row))
     return stages
+
+
+def _row_stage(exp: DictConfig, root: Path, task: str, suite: str, row: str) -> Stage:
+    """The evaluation of the paper row ``row`` (conf/row/) of ``task`` on ``suite``, from the runs under ``root``."""
+    manifest = suite_manifest(root, task, suite)
+    arguments = [f"task={task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate]
+    return Stage(f"eval-{task}-{suite}-{row}", "evaluate.py", arguments)
 
 
 def suite_manifest(root: Path, task: str, suite: str) -> Path:
