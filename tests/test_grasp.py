@@ -1,6 +1,7 @@
 """The wrist-camera grasp correction: on a constructed state with the gripper a known few millimetres off
 a cube, it looks, moves the gripper towards the cube's centre within its bounds and lets the closing go
-on; it does nothing when no object is in reach or when the policy does not close; under ``env.rollout``
+on, and finishes a correction it began though the policy stops closing; it does nothing when no object
+is in reach or when the policy does not close; under ``env.rollout``
 the wrist camera renders only at the steps it asks for. The grasp diagnostics count attempts, corrections
 and held grasps."""
 
@@ -105,6 +106,47 @@ def test_the_correction_moves_an_offset_gripper_to_the_cube_centre_within_its_bo
     assert correction_steps(rollout) == (first, int(moves.nonzero()[-1]))
     picture = correction_picture(rollout, "cube-single", image_size=64)
     assert picture.size[0] > 3 * 160 and picture.getextrema()[0][1] > 0, "main and wrist camera, before and after"
+    env.close()
+
+
+class CloseOnceThenLeave(TensorDictModuleBase):
+    """A policy whose chunk moved on while the correction held it back: it commands closing once, then
+    moving away with the gripper open."""
+
+    in_keys, out_keys = [], ["action"]
+
+    def __init__(self):
+        super().__init__()
+        self.calls = 0
+
+    def forward(self, tensordict):
+        self.calls += 1
+        leave = torch.tensor([0.5, 0.0, 0.5, 0.0, -1.0])
+        return tensordict.set("action", CLOSE.clone() if self.calls == 1 else leave)
+
+    def primer(self):
+        from torchrl.envs import Compose
+
+        return Compose()
+
+
+def test_a_correction_under_way_finishes_and_closes_though_the_policy_stops_closing():
+    correction = GraspCorrection(graspable_entities("cube-single"), CFG)
+    policy = GraspCorrected(CloseOnceThenLeave(), correction)
+    env = make_env("cube-single", image_size=64, look="fast", seed=0, render=False)
+    env.append_transform(policy.env_transform())
+    td = env.reset()
+    sim, cube = _lowered_sim(env, np.array([0.012, -0.008]))
+    td = _observed(env, td)
+    rollout = env.rollout(10, policy, auto_reset=False, tensordict=td, break_when_any_done=False)
+    moves = rollout[CORRECTED].squeeze(-1)
+    assert moves.any(), "the grasp the policy began is corrected"
+    last = int(moves.nonzero()[-1])
+    closing = rollout["action"][last + 1 : last + 1 + CFG.close_steps]
+    assert len(closing) == CFG.close_steps
+    assert torch.equal(closing, CLOSE.expand_as(closing)), "then closed in place, not abandoned"
+    assert rollout[last + CFG.close_steps]["next", keys.GRIPPER_STATE].item() > 0.2
+    assert (rollout["action"][last + 1 + CFG.close_steps :, 4] < 0).all(), "then the policy's actions pass again"
     env.close()
 
 

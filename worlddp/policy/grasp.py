@@ -8,9 +8,11 @@ into the next observation). From the view it back-projects the graspable objects
 takes the centre of each object's top face (the middle of the extent of its highest points) and, for the
 nearest object within reach of the pinch point, moves the end effector horizontally towards that centre, a
 bounded step at a time, looking again after each step. The closing goes on when the offset is within
-tolerance, when no object is within reach, or when the correction has used its steps; after a correction
-the gripper first closes with the arm held for a few steps (the policy's actions moved on meanwhile). The
-policy's own action passes through unchanged whenever it does not close the gripper.
+tolerance, when no object is within reach, or when the correction has used its steps. A correction once
+begun is finished whatever the policy commands meanwhile (a diffusion policy's chunk moves on while the arm
+is held back, and may no longer close): after its moves the gripper closes with the arm held for a few
+steps, then the policy's actions pass again. The policy's own action passes through unchanged whenever it
+does not close the gripper.
 
 ``GraspCorrected`` composes a policy and the correction into one TorchRL policy; ``env_transform()`` gives
 what its env needs (the policy's primer, the correction's state, the wrist camera).
@@ -58,8 +60,8 @@ class GraspCorrectionConfig:
     #                    of a commanded move in one step, so gain 1 would creep
     max_step: float = 0.015  # the largest horizontal move one corrective step commands
     max_steps: int = 6  # env steps (looks and moves) a correction may take before the closing goes on
-    close_steps: int = 3  # after a correction, env steps the gripper closes with the arm held (the policy's
-    #                       own actions moved on while it was held back)
+    close_steps: int = 3  # after a correction, env steps the gripper closes with the arm held, whatever the
+    #                       policy commands (its own actions moved on while it was held back)
 
     def __post_init__(self):
         if not 0 < self.tolerance < self.reach:
@@ -155,24 +157,36 @@ class GraspCorrection(TensorDictModuleBase):
         """One row: (action, request a view, corrective move, phase, steps, offset or None, a view read that
         found no cube in reach)."""
         cfg = self.cfg
-        if phase == CLOSING:  # after a correction: close in place while the policy keeps closing
-            if action[GRIPPER] > cfg.close_above and steps < cfg.close_steps:
-                held = torch.zeros_like(action)
-                held[GRIPPER] = action[GRIPPER]
-                return held, False, False, CLOSING, steps + 1, None, False
+        if phase == CLOSING:  # after a correction: close in place, whatever the policy commands meanwhile
+            if steps < cfg.close_steps:
+                return self._close(action), False, False, CLOSING, steps + 1, None, False
             phase, steps = RELEASED, 0
+        if phase == CORRECTING:  # the policy began a grasp: it is finished whatever the policy commands meanwhile
+            return self._correct(action, steps, view)
         if not closing:
             return action, False, False, IDLE, 0, None, False
         if phase == RELEASED:
             return action, False, False, RELEASED, steps, None, False
-        if steps >= cfg.max_steps:  # out of time: the closing goes on
-            return action, False, False, CLOSING, 0, None, False
-        if view is None:  # hold still and look
-            return torch.zeros_like(action), True, False, CORRECTING, steps + 1, None, False
-        offset = object_offset(*view, self.graspable, cfg)
-        if offset is None or offset.norm() <= cfg.tolerance:  # nothing to align to, or aligned
-            return action, False, False, CLOSING if steps > 1 else RELEASED, 0, offset, offset is None
+        return torch.zeros_like(action), True, False, CORRECTING, 1, None, False  # a grasp begins: hold, look
+
+    def _correct(self, action, steps, view) -> tuple:
+        """A step of a correction under way (``_step``'s tuple): move towards the object seen, or close."""
+        cfg = self.cfg
+        offset = None if view is None else object_offset(*view, self.graspable, cfg)
+        nothing = offset is None and view is not None
+        done = offset is None or offset.norm() <= cfg.tolerance  # nothing to align to, or aligned
+        if done and steps == 1:  # at the first look, nothing moved: the policy's closing goes on
+            return action, False, False, RELEASED, 0, offset, nothing
+        if done or steps >= cfg.max_steps:  # after moves: close in place, whatever the policy commands now
+            return self._close(action), False, False, CLOSING, 1, offset, nothing
         return self._move(offset, action), True, True, CORRECTING, steps + 1, offset, False
+
+    @staticmethod
+    def _close(like: torch.Tensor) -> torch.Tensor:
+        """The action (5,) that closes the gripper with the arm held."""
+        held = torch.zeros_like(like)
+        held[GRIPPER] = 1.0
+        return held
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
