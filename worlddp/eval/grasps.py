@@ -69,7 +69,7 @@ def summarise_grasps(records: list[dict]) -> dict:
         "episodes_with_held_grasp": sum(r["grasps_held"] > 0 for r in records) / max(1, len(records)),
         "grasp_corrections": sum(r["grasp_corrections"] for r in records),
         "grasp_correction_steps": sum(r["grasp_correction_steps"] for r in records),
-        "grasp_looks_nothing_in_reach": sum(r.get("grasp_looks_nothing_in_reach", 0) for r in records),
+        "grasp_looks_nothing_in_reach": sum(r["grasp_looks_nothing_in_reach"] for r in records),
     }
 
 
