@@ -1,6 +1,7 @@
 """The wrist-camera grasp correction: on a constructed state with the gripper a known few millimetres off
 a cube, it looks, moves the gripper towards the cube's centre within its bounds and lets the closing go
-on, and finishes a correction it began though the policy stops closing; it does nothing when no object
+on; with the gripper high over the cube it lowers it to the grasp height so that the fingers close on the
+cube; it finishes a correction it began though the policy stops closing; it does nothing when no object
 is in reach or when the policy does not close; under ``env.rollout``
 the wrist camera renders only at the steps it asks for. The grasp diagnostics count attempts, corrections
 and held grasps."""
@@ -16,7 +17,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
 
 from worlddp.envs import keys, make_env
-from worlddp.eval.grasps import correction_picture, correction_steps, grasp_diagnostics
+from worlddp.eval.grasps import correction_picture, correction_steps, grasp_diagnostics, summarise_grasps
 from worlddp.policy.grasp import (
     CORRECTED,
     NOTHING_IN_REACH,
@@ -32,7 +33,7 @@ CFG = GraspCorrectionConfig()
 CLOSE = torch.tensor([0.0, 0.0, 0.0, 0.0, 1.0])
 
 
-def _lowered_sim(env, offset_xy, height=0.03):
+def _lowered_sim(env, offset_xy, height=0.025):
     """The env's simulator with the arm moved down until its pinch point is ``height`` over the table, the
     gripper open, and the cube on the table with its centre ``offset_xy`` from the pinch point."""
     sim = env.base_env._env.sim
@@ -93,9 +94,11 @@ def test_the_correction_moves_an_offset_gripper_to_the_cube_centre_within_its_bo
     assert not rollout[NOTHING_IN_REACH].any()
     first = int(moves.nonzero()[0])
     true_offset = cube - rollout[first][keys.EE_POS][:2].numpy()  # the arm settles a little after the drop
-    estimate = rollout[first][OFFSET].numpy()
+    estimate = rollout[first][OFFSET][:2].numpy()
     assert np.linalg.norm(estimate - true_offset) < 0.001, "the wrist view places the cube's centre to 1 mm"
-    assert (actions[moves][:, 2:].abs() < 1e-6).all(), "only a horizontal move; gripper and height held"
+    assert (actions[moves][:, 3:].abs() < 1e-6).all() and (actions[moves][:, 2] <= 0).all(), (
+        "moves towards the cube (never up), yaw and gripper held"
+    )
     assert int(moves.sum()) + 1 <= CFG.max_steps, "a correction takes at most max_steps steps"
     after = rollout[-1]["next", keys.EE_POS][:2].numpy()
     assert np.linalg.norm(after - cube) < 0.5 * np.linalg.norm(before - cube), "the gripper moved to the cube"
@@ -106,6 +109,45 @@ def test_the_correction_moves_an_offset_gripper_to_the_cube_centre_within_its_bo
     assert correction_steps(rollout) == (first, int(moves.nonzero()[-1]))
     picture = correction_picture(rollout, "cube-single", image_size=64)
     assert picture.size[0] > 3 * 160 and picture.getextrema()[0][1] > 0, "main and wrist camera, before and after"
+    env.close()
+
+
+def test_a_gripper_high_over_the_cube_is_lowered_to_the_grasp_height_and_closes_on_the_cube():
+    env, policy = _corrected_env()
+    td = env.reset()
+    sim, cube = _lowered_sim(env, np.array([0.012, -0.008]), height=0.065)  # 4.5 cm over the cube's centre
+    td = _observed(env, td)
+    rollout = env.rollout(16, policy, auto_reset=False, tensordict=td, break_when_any_done=False)
+    moves = rollout[CORRECTED].squeeze(-1)
+    first, last = int(moves.nonzero()[0]), int(moves.nonzero()[-1])
+    descent = -float(rollout[first][OFFSET][2])
+    true_descent = float(rollout[first][keys.EE_POS][2]) - 0.02  # the cube's centre: 2 cm over the table
+    assert abs(descent - true_descent) < 0.002, "the wrist view gives the descent to the grasp height to 2 mm"
+    dz = -rollout["action"][moves][:, 2] * TRANSLATION_SCALE
+    assert (dz > 0).all() and (dz <= CFG.max_step + 1e-6).all(), "bounded moves down, never up"
+    assert int(moves.sum()) + 1 <= CFG.max_steps
+    settled = rollout[last]["next"]
+    assert float(settled[keys.EE_POS][2]) - 0.02 <= CFG.height_tolerance + 0.003, "lowered to the grasp height"
+    assert np.linalg.norm(settled[keys.EE_POS][:2].numpy() - cube) < 0.005, "and over the cube's centre"
+    assert rollout[-1]["next", keys.GRIPPER_STATE].item() > 0.2
+    assert _lift(sim) >= 0.02, "the fingers closed on the cube: it rises with them"
+    env.close()
+
+
+def _lift(sim, steps=15) -> float:
+    """Close the gripper fully, lift it, and return how far the cube rose (metres)."""
+    start = float(sim.data.joint("object_joint_0").qpos[2])
+    for action in [[0.0, 0.0, 0.0, 0.0, 1.0]] * 8 + [[0.0, 0.0, 0.5, 0.0, 1.0]] * steps:
+        sim.step(np.array(action))
+    return float(sim.data.joint("object_joint_0").qpos[2]) - start
+
+
+def test_closing_high_over_the_cube_without_the_correction_lifts_nothing():
+    """The failure the height correction removes: the same state, closed and lifted where the policy closed."""
+    env = make_env("cube-single", image_size=64, look="fast", seed=0, render=False)
+    env.reset()
+    sim, _ = _lowered_sim(env, np.array([0.012, -0.008]), height=0.065)
+    assert _lift(sim) < 0.005
     env.close()
 
 
@@ -197,11 +239,14 @@ def test_graspable_objects_are_the_cubes():
     assert graspable_entities("scene-direct") == [2]  # the scene's cube, not its buttons, drawer or window
 
 
-def _episode(z, contact, gripper_cmd, gripper_state, corrected):
-    """A stand-in episode tensordict for the diagnostics: the one cube's height and contact per step."""
+def _episode(z, contact, gripper_cmd, gripper_state, corrected, pinch_z):
+    """A stand-in episode tensordict for the diagnostics: the one cube's height and contact per step, and the
+    pinch point's height (2 cm from the cube horizontally)."""
     t = len(z)
     cube = torch.zeros(t, 1, 3)
     cube[:, 0, 2] = torch.tensor(z)
+    pinch = torch.zeros(t, 3)
+    pinch[:, 0], pinch[:, 2] = 0.02, torch.tensor(pinch_z)
     action = torch.zeros(t, 5)
     action[:, 4] = torch.tensor(gripper_cmd)
     return TensorDict(
@@ -209,6 +254,8 @@ def _episode(z, contact, gripper_cmd, gripper_state, corrected):
             "action": action,
             keys.GRIPPER_STATE: torch.tensor(gripper_state)[:, None],
             CORRECTED: torch.tensor(corrected)[:, None],
+            keys.EE_POS: pinch,
+            keys.CUBE_POS: cube,
             "next": TensorDict(
                 {keys.CUBE_POS: cube, keys.CONTACT: torch.tensor(contact)[:, None]},
                 batch_size=[t],
@@ -225,7 +272,10 @@ def test_grasp_diagnostics_count_attempts_corrections_and_held_grasps():
     command = [0.0, 1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0, 1.0]
     state = [0.0, 0.0, 0.4, 0.6, 0.6, 0.6, 0.1, 0.0, 0.5, 0.7]
     corrected = [True, False, False, False, False, False, False, False, False, False]
-    out = grasp_diagnostics(_episode(z, contact, command, state, corrected), "cube-single")
+    pinch_z = [0.03, 0.02, 0.02, 0.035, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05]  # attempt 2 closes 3 cm over the cube
+    out = grasp_diagnostics(_episode(z, contact, command, state, corrected, pinch_z), "cube-single")
+    offsets = out.pop("grasp_attempt_offsets")
+    assert np.allclose(offsets, [[0.02, 0.0], [0.02, 0.03]])
     assert out == {
         "grasp_attempts": 2,
         "grasps_held": 1,
@@ -233,6 +283,8 @@ def test_grasp_diagnostics_count_attempts_corrections_and_held_grasps():
         "grasp_correction_steps": 1,
         "grasp_looks_nothing_in_reach": 0,
     }
+    summary = summarise_grasps([{**out, "grasp_attempt_offsets": offsets}])
+    assert summary["grasp_attempts_near"] == 2 and summary["grasp_attempts_near_high"] == 1
 
 
 def test_a_grasp_corrected_worlddp_runs_under_collector_workers_with_grasp_records():

@@ -4,6 +4,9 @@
   correction's thresholds: gripper action above ``close_above`` while the closure is below ``open_below``);
 * it **held** when, before the next attempt and within ``HOLD_WINDOW`` steps, a cube the gripper touches
   is at least ``LIFT`` above its height at the attempt (it was lifted, not pushed);
+* where each attempt closes: the pinch point's horizontal distance to the nearest cube's centre and its height
+  above that centre (an attempt **near** a cube is within ``NEAR`` horizontally; near but more than ``HIGH``
+  above the centre, the fingers close over the cube's top);
 * **corrections**: the grasp correction's corrective moves (``("gc", "corrected")``), counted as runs of
   consecutive steps, and in steps; and its looks that found no cube within reach (the closing went on
   where no cube was to be grasped).
@@ -23,6 +26,8 @@ from worlddp.policy.grasp import CORRECTED, GRIPPER, NOTHING_IN_REACH, OFFSET, G
 
 LIFT = 0.02  # metres above the cube's height at the attempt
 HOLD_WINDOW = 40  # env steps after an attempt in which the lift must happen
+NEAR = 0.03  # metres: an attempt this near a cube's centre horizontally is near it (the correction's reach)
+HIGH = 0.01  # metres: a near attempt whose pinch point is this far above the cube's centre, or more, closes high
 
 
 def _rising(flags: torch.Tensor) -> torch.Tensor:
@@ -51,6 +56,7 @@ def grasp_diagnostics(episode: TensorDictBase, task: str, cfg: GraspCorrectionCo
     nothing = episode.get(NOTHING_IN_REACH, None)
     return {
         "grasp_attempts": len(attempts),
+        "grasp_attempt_offsets": attempt_offsets(episode, attempts, cubes),
         "grasps_held": held,
         "grasp_corrections": len(_rising(corrected)),
         "grasp_correction_steps": int(corrected.sum()),
@@ -58,12 +64,28 @@ def grasp_diagnostics(episode: TensorDictBase, task: str, cfg: GraspCorrectionCo
     }
 
 
+def attempt_offsets(episode: TensorDictBase, attempts: torch.Tensor, cubes: list[int]) -> list[list[float]]:
+    """Per attempt, [horizontal distance, height above] of the pinch point to the horizontally nearest cube's
+    centre (metres), from the observation the closing action was chosen on."""
+    if not cubes:
+        return []
+    pinch, cube = episode.get(keys.EE_POS)[attempts], episode.get(keys.CUBE_POS)[attempts]  # (A, 3), (A, C, 3)
+    horizontal = (cube[..., :2] - pinch[:, None, :2]).norm(dim=-1)  # (A, C)
+    nearest = horizontal.argmin(-1)  # (A,)
+    rows = torch.arange(len(attempts))
+    height = pinch[:, 2] - cube[rows, nearest, 2]
+    return torch.stack([horizontal[rows, nearest], height], -1).tolist()
+
+
 def summarise_grasps(records: list[dict]) -> dict:
     """Totals over episodes, the held fraction of attempts and the episodes with a held grasp."""
     attempts = sum(r["grasp_attempts"] for r in records)
     held = sum(r["grasps_held"] for r in records)
+    near = [height for r in records for horizontal, height in r["grasp_attempt_offsets"] if horizontal <= NEAR]
     return {
         "grasp_attempts": attempts,
+        "grasp_attempts_near": len(near),
+        "grasp_attempts_near_high": sum(height >= HIGH for height in near),
         "grasps_held": held,
         "grasp_hold_rate": held / attempts if attempts else None,
         "episodes_with_held_grasp": sum(r["grasps_held"] > 0 for r in records) / max(1, len(records)),
@@ -136,5 +158,8 @@ def correction_picture(episode: TensorDictBase, task: str, image_size: int = 224
     offset = episode[first][OFFSET] * 1000
     index = episode.get(keys.EPISODE_INDEX, None)
     where = f"episode {int(index[0])}, " if index is not None else ""
-    title = f"{task}: grasp correction, {where}estimated offset ({offset[0]:.1f}, {offset[1]:.1f}) mm at step {first}"
+    title = (
+        f"{task}: grasp correction, {where}estimated offset ({offset[0]:.1f}, {offset[1]:.1f}) mm, descent "
+        f"{-offset[2]:.1f} mm at step {first}"
+    )
     return panel_sheet(title, rows)

@@ -7,7 +7,7 @@ import json
 import statistics
 from pathlib import Path
 
-from worlddp.eval.grasps import LIFT
+from worlddp.eval.grasps import HIGH, HOLD_WINDOW, LIFT, NEAR
 from worlddp.figures import bar_chart
 
 SUMMARY_KEYS = (
@@ -26,6 +26,8 @@ SUMMARY_KEYS = (
     "median_plan_ratio",
     "failures",
     "grasp_attempts",
+    "grasp_attempts_near",
+    "grasp_attempts_near_high",
     "grasps_held",
     "grasp_hold_rate",
     "episodes_with_held_grasp",
@@ -235,6 +237,14 @@ def paper_layout_table(runs: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+GRASP_LEGEND = (
+    "An attempt: the executed action starts closing an open gripper; near a cube: its pinch point within "
+    f"{NEAR * 100:.0f} cm of a cube's centre horizontally, closing high: {HIGH * 100:.0f} cm or more above it; held: "
+    f"a cube the gripper touches rose {LIFT * 100:.0f} cm within {HOLD_WINDOW} steps (worlddp.eval.grasps); "
+    "corrections: the wrist-camera grasp correction's corrective moves."
+)
+
+
 def grasp_table(runs: list[dict]) -> str:
     """Per run: success, grasp attempts, held grasps (per attempt and per episode) and grasp corrections."""
     lines = _header(
@@ -244,6 +254,7 @@ def grasp_table(runs: list[dict]) -> str:
         "episodes",
         "success",
         "grasp attempts",
+        "near a cube (closing high)",
         "held",
         "held / attempt",
         "episodes with a held grasp",
@@ -254,9 +265,10 @@ def grasp_table(runs: list[dict]) -> str:
         if r.get("grasp_attempts") is None:
             continue  # metrics written before the grasp diagnostics
         rate = "–" if r.get("grasp_hold_rate") is None else f"{r['grasp_hold_rate']:.2f}"
+        near = f"{r['grasp_attempts_near']} ({r['grasp_attempts_near_high']})" if "grasp_attempts_near" in r else "–"
         lines.append(
             f"| {method_label(r)} | {r['task']} | {'on' if r.get('grasp_correction') else 'off'} | {r['episodes']} | "
-            f"{r['success']:.2f} | {r['grasp_attempts']} | {r['grasps_held']} | {rate} | "
+            f"{r['success']:.2f} | {r['grasp_attempts']} | {near} | {r['grasps_held']} | {rate} | "
             f"{r['episodes_with_held_grasp']:.2f} | {r['grasp_corrections']} ({r['grasp_correction_steps']}) | "
             f"{r.get('grasp_looks_nothing_in_reach', '–')} |"
         )
@@ -276,8 +288,7 @@ def write_report(run_dirs: list[Path], out_dir: Path) -> str:
         "In the paper's layout (trajectory suites; in brackets the paper's own numbers, 224 px, 50 "
         f"episodes):\n\n{layout}\n"
         f"Where the episodes fail:\n\n{diagnostics_table(runs)}\n"
-        f"Grasps (an attempt: the executed action starts closing an open gripper; held: a touched cube rose "
-        f"{LIFT * 100:.0f} cm):\n\n{grasp_table(runs)}"
+        f"Grasps. {GRASP_LEGEND}\n\n{grasp_table(runs)}"
     )
     names = [f"{label} / {task}" for label, row in table.items() for task in row]
     values = [row[task] / 100 for row in table.values() for task in row]

@@ -5,8 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from worlddp.eval.grasps import HOLD_WINDOW, LIFT
-from worlddp.eval.report import comparison_table, diagnostics_table, gather, grasp_table
+from worlddp.eval.report import GRASP_LEGEND, comparison_table, diagnostics_table, gather, grasp_table
 from worlddp.figures import bar_chart, line_chart
 from worlddp.pipeline.stages import STAGE_CARD
 
@@ -78,9 +77,7 @@ def write_pipeline_report(root: Path, experiment: str) -> Path:
             "",
             "## Grasps",
             "",
-            "An attempt: the executed action starts closing an open gripper; held: a cube the gripper touches rose "
-            f"{LIFT * 100:.0f} cm within {HOLD_WINDOW} steps (worlddp.eval.grasps); corrections: the wrist-camera "
-            "grasp correction's corrective moves.",
+            GRASP_LEGEND,
             "",
             grasp_table(runs),
         ]

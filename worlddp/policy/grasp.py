@@ -6,9 +6,10 @@ When the action it receives starts closing an open gripper, the correction holds
 still and asks the env for a wrist view (``WRIST_REQUEST``; ``worlddp.envs.wrist.WristCamera`` renders it
 into the next observation). From the view it back-projects the graspable objects' pixels to world points,
 takes the centre of each object's top face (the middle of the extent of its highest points) and, for the
-nearest object within reach of the pinch point, moves the end effector horizontally towards that centre, a
-bounded step at a time, looking again after each step. The closing goes on when the offset is within
-tolerance, when no object is within reach, or when the correction has used its steps. A correction once
+nearest object within reach of the pinch point, moves the end effector towards that centre horizontally and,
+where the pinch point is above the grasp height (``grasp_depth`` under the top face), down to it, a bounded
+step at a time, looking again after each step. The closing goes on when the offset is within tolerance,
+when no object is within reach, or when the correction has used its steps. A correction once
 begun is finished whatever the policy commands meanwhile (a diffusion policy's chunk moves on while the arm
 is held back, and may no longer close): after its moves the gripper closes with the arm held for a few
 steps, then the policy's actions pass again. The policy's own action passes through unchanged whenever it
@@ -34,14 +35,15 @@ from worlddp.policy.flat import flat_reader, write_flat
 
 ACTION = "action"
 GRIPPER = 4  # the action's gripper entry: +1 closes, -1 opens (a change of the closure)
-TRANSLATION_SCALE = 0.05  # metres of end-effector motion per unit of the action's dx, dy (OGBench)
+TRANSLATION_SCALE = 0.05  # metres of end-effector motion per unit of the action's dx, dy, dz (OGBench)
 
 IDLE, CORRECTING, CLOSING, RELEASED = 0, 1, 2, 3
 PHASE = ("gc", "phase")  # (1,): IDLE; CORRECTING (holding the closing back: looking, moving); CLOSING (closing
 #                          in place after the correction); RELEASED (the policy's closing goes on as it commands)
 STEPS = ("gc", "steps")  # (1,): env steps of the current phase (CORRECTING: looks and moves; CLOSING: closes)
 CORRECTED = ("gc", "corrected")  # (1,): this step's action is a corrective move
-OFFSET = ("gc", "offset")  # (2,): at a step that read a wrist view, the estimated object centre - pinch (x, y)
+OFFSET = ("gc", "offset")  # (3,): at a step that read a wrist view, the estimated move to the grasp point: the
+#                           object's top-face centre - the pinch point (x, y), and the descent to the grasp height (z)
 NOTHING_IN_REACH = ("gc", "nothing_in_reach")  # (1,): this step read a wrist view and found no cube within reach
 
 
@@ -55,17 +57,25 @@ class GraspCorrectionConfig:
     below: float = 0.06  # and whose top face is at most this far below the pinch point ...
     above: float = 0.04  # ... or this far above it, are within reach
     top_band: float = 0.008  # an object's top face: its points within this of its highest one
-    tolerance: float = 0.003  # offsets this small are not corrected
+    tolerance: float = 0.003  # horizontal offsets this small are not corrected
+    grasp_depth: float = 0.02  # the grasp height: this far under the top face (half an OGBench cube's 4 cm edge)
+    height_tolerance: float = 0.01  # a pinch point this far above the grasp height, or less, is not lowered
     gain: float = 2.0  # a corrective step commands gain x the offset: OGBench's controller covers about a third
     #                    of a commanded move in one step, so gain 1 would creep
-    max_step: float = 0.015  # the largest horizontal move one corrective step commands
-    max_steps: int = 6  # env steps (looks and moves) a correction may take before the closing goes on
+    max_step: float = 0.015  # the largest move one corrective step commands, horizontally and vertically each
+    max_steps: int = 10  # env steps (looks and moves) a correction may take before the closing goes on: a
+    #                      descent covers about 7 mm a step (tests/test_grasp.py), the reach window 6 cm
     close_steps: int = 3  # after a correction, env steps the gripper closes with the arm held, whatever the
     #                       policy commands (its own actions moved on while it was held back)
 
     def __post_init__(self):
         if not 0 < self.tolerance < self.reach:
             raise ValueError(f"grasp correction: tolerance={self.tolerance} must be in (0, reach={self.reach})")
+        if not 0 < self.height_tolerance or self.grasp_depth < 0:
+            raise ValueError(
+                f"grasp correction: height_tolerance={self.height_tolerance} must be > 0 and "
+                f"grasp_depth={self.grasp_depth} >= 0"
+            )
         if self.max_step <= 0 or self.max_steps < 2:
             raise ValueError(
                 f"grasp correction: max_step={self.max_step} must be > 0 and max_steps={self.max_steps} >= 2 "
@@ -87,8 +97,10 @@ def object_offset(
     graspable: list[int],
     cfg: GraspCorrectionConfig,
 ) -> torch.Tensor | None:
-    """The horizontal offset (2,) from the pinch point (3,) to the top-face centre of the nearest graspable
-    object within reach in one wrist view (depth, labels (S, S); camera pose (3,), (3, 3)); None if none is."""
+    """The move (3,) from the pinch point (3,) to the grasp point of the nearest graspable object within reach
+    in one wrist view (depth, labels (S, S); camera pose (3,), (3, 3)): to its top-face centre horizontally,
+    and down to ``grasp_depth`` under its top face (0 where the pinch point is not above that); None if no
+    object is within reach."""
     points = back_project(depth, camera_pos, camera_rot)  # (S, S, 3)
     best = None
     for entity in graspable:
@@ -100,13 +112,13 @@ def object_offset(
         offset = centre - pinch[:2]  # obliquely seen face unevenly, so their mean leans towards the camera
         height = top[:, 2].mean() - pinch[2]
         if offset.norm() <= cfg.reach and -cfg.below <= height <= cfg.above:
-            if best is None or offset.norm() < best.norm():
-                best = offset
+            if best is None or offset.norm() < best[:2].norm():
+                best = torch.cat([offset, (height - cfg.grasp_depth).clamp(max=0.0).reshape(1)])
     return best
 
 
 class GraspCorrection(TensorDictModuleBase):
-    """Corrects the end effector's horizontal position before a grasp closes (module docstring).
+    """Corrects the end effector's position before a grasp closes (module docstring).
 
     Args:
         graspable: entity ids of the objects to align to (``graspable_entities(task)``).
@@ -146,12 +158,17 @@ class GraspCorrection(TensorDictModuleBase):
         return Compose(TensorDictPrimer(specs, default_value=0, expand_specs=True), WristCamera())
 
     def _move(self, offset: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-        """The corrective action (5,): a horizontal move of at most ``max_step`` along ``offset``, all else held."""
+        """The corrective action (5,): a move along ``offset`` (3,) of at most ``max_step`` horizontally and
+        vertically each, yaw and gripper held."""
         wanted = self.cfg.gain * offset
-        step = wanted * min(1.0, self.cfg.max_step / max(float(wanted.norm()), 1e-12))
+        horizontal = wanted[:2] * min(1.0, self.cfg.max_step / max(float(wanted[:2].norm()), 1e-12))
         action = torch.zeros_like(like)
-        action[:2] = step / TRANSLATION_SCALE
+        action[:2] = horizontal / TRANSLATION_SCALE
+        action[2] = wanted[2].clamp(min=-self.cfg.max_step) / TRANSLATION_SCALE
         return action
+
+    def _aligned(self, offset: torch.Tensor) -> bool:
+        return float(offset[:2].norm()) <= self.cfg.tolerance and float(-offset[2]) <= self.cfg.height_tolerance
 
     def _step(self, action, closing, phase, steps, view) -> tuple:
         """One row: (action, request a view, corrective move, phase, steps, offset or None, a view read that
@@ -174,7 +191,7 @@ class GraspCorrection(TensorDictModuleBase):
         cfg = self.cfg
         offset = None if view is None else object_offset(*view, self.graspable, cfg)
         nothing = offset is None and view is not None
-        done = offset is None or offset.norm() <= cfg.tolerance  # nothing to align to, or aligned
+        done = offset is None or self._aligned(offset)  # nothing to align to, or aligned
         if done and steps == 1:  # at the first look, nothing moved: the policy's closing goes on
             return action, False, False, RELEASED, 0, offset, nothing
         if done or steps >= cfg.max_steps:  # after moves: close in place, whatever the policy commands now
@@ -198,7 +215,7 @@ class GraspCorrection(TensorDictModuleBase):
         pinch = flat(keys.EE_POS)
         request = torch.zeros(len(action), 1, dtype=torch.bool, device=action.device)
         corrected, nothing = torch.zeros_like(request), torch.zeros_like(request)
-        offsets = torch.zeros(len(action), 2, device=action.device)
+        offsets = torch.zeros(len(action), 3, device=action.device)
         for row in range(len(action)):
             view = (*(v[row] for v in views), pinch[row]) if seen[row] else None
             action[row], request[row], corrected[row], phase[row], steps[row], offset, nothing[row] = self._step(
