@@ -22,6 +22,7 @@ what its env needs (the policy's primer, the correction's state, the wrist camer
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDictBase
@@ -117,6 +118,20 @@ def object_offset(
     return best
 
 
+class RowStep(NamedTuple):
+    """What one step of the correction does in one row: the action to execute, whether to ask for a wrist
+    view, whether the action is a corrective move, the next phase and its step count, the offset a view gave
+    (None: no view read, or no cube in reach) and whether a view read found no cube in reach."""
+
+    action: torch.Tensor
+    request: bool = False
+    corrected: bool = False
+    phase: int = IDLE
+    steps: int = 0
+    offset: torch.Tensor | None = None
+    nothing_in_reach: bool = False
+
+
 class GraspCorrection(TensorDictModuleBase):
     """Corrects the end effector's position before a grasp closes (module docstring).
 
@@ -170,33 +185,34 @@ class GraspCorrection(TensorDictModuleBase):
     def _aligned(self, offset: torch.Tensor) -> bool:
         return float(offset[:2].norm()) <= self.cfg.tolerance and float(-offset[2]) <= self.cfg.height_tolerance
 
-    def _step(self, action, closing, phase, steps, view) -> tuple:
-        """One row: (action, request a view, corrective move, phase, steps, offset or None, a view read that
-        found no cube in reach)."""
+    def _step(self, action, closing, phase, steps, view) -> RowStep:
+        """One row's step of the correction's state machine."""
         cfg = self.cfg
         if phase == CLOSING:  # after a correction: close in place, whatever the policy commands meanwhile
             if steps < cfg.close_steps:
-                return self._close(action), False, False, CLOSING, steps + 1, None, False
+                return RowStep(self._close(action), phase=CLOSING, steps=steps + 1)
             phase, steps = RELEASED, 0
         if phase == CORRECTING:  # the policy began a grasp: it is finished whatever the policy commands meanwhile
             return self._correct(action, steps, view)
         if not closing:
-            return action, False, False, IDLE, 0, None, False
+            return RowStep(action, phase=IDLE, steps=0)
         if phase == RELEASED:
-            return action, False, False, RELEASED, steps, None, False
-        return torch.zeros_like(action), True, False, CORRECTING, 1, None, False  # a grasp begins: hold, look
+            return RowStep(action, phase=RELEASED, steps=steps)
+        return RowStep(torch.zeros_like(action), request=True, phase=CORRECTING, steps=1)  # a grasp begins: look
 
-    def _correct(self, action, steps, view) -> tuple:
-        """A step of a correction under way (``_step``'s tuple): move towards the object seen, or close."""
+    def _correct(self, action, steps, view) -> RowStep:
+        """A step of a correction under way: move towards the object seen, or close."""
         cfg = self.cfg
         offset = None if view is None else object_offset(*view, self.graspable, cfg)
         nothing = offset is None and view is not None
         done = offset is None or self._aligned(offset)  # nothing to align to, or aligned
         if done and steps == 1:  # at the first look, nothing moved: the policy's closing goes on
-            return action, False, False, RELEASED, 0, offset, nothing
+            return RowStep(action, phase=RELEASED, steps=0, offset=offset, nothing_in_reach=nothing)
         if done or steps >= cfg.max_steps:  # after moves: close in place, whatever the policy commands now
-            return self._close(action), False, False, CLOSING, 1, offset, nothing
-        return self._move(offset, action), True, True, CORRECTING, steps + 1, offset, False
+            return RowStep(self._close(action), phase=CLOSING, steps=1, offset=offset, nothing_in_reach=nothing)
+        return RowStep(
+            self._move(offset, action), request=True, corrected=True, phase=CORRECTING, steps=steps + 1, offset=offset
+        )
 
     @staticmethod
     def _close(like: torch.Tensor) -> torch.Tensor:
@@ -218,11 +234,11 @@ class GraspCorrection(TensorDictModuleBase):
         offsets = torch.zeros(len(action), 3, device=action.device)
         for row in range(len(action)):
             view = (*(v[row] for v in views), pinch[row]) if seen[row] else None
-            action[row], request[row], corrected[row], phase[row], steps[row], offset, nothing[row] = self._step(
-                action[row], bool(closing[row]), int(phase[row]), int(steps[row]), view
-            )
-            if offset is not None:
-                offsets[row] = offset
+            out = self._step(action[row], bool(closing[row]), int(phase[row]), int(steps[row]), view)
+            action[row], request[row], corrected[row] = out.action, out.request, out.corrected
+            phase[row], steps[row], nothing[row] = out.phase, out.steps, out.nothing_in_reach
+            if out.offset is not None:
+                offsets[row] = out.offset
         write_flat(
             tensordict,
             {
