@@ -40,6 +40,6 @@ compile: false        # torch.compile the DP denoiser (the planner's CDiT step: 
 grasp_correction: null  # the wrist-camera grasp correction between the policy and the env (worlddp.policy.grasp):
                         # null: on for method=worlddp (the paper's WorldDP), off for the baselines; false: the
                         # "w/o GC" row (row=wo_gc)
-grasp: {}             # its parameters, e.g. {reach: 0.03, max_steps: 6} (GraspCorrectionConfig's fields and defaults)
+grasp: {}             # its parameters, e.g. {reach: 0.03, max_steps: 10} (GraspCorrectionConfig's fields and defaults)
 seed: 0
 threads: 1
