@@ -26,8 +26,9 @@ from worlddp.policy.grasp import CORRECTED, GRIPPER, NOTHING_IN_REACH, OFFSET, G
 
 LIFT = 0.02  # metres above the cube's height at the attempt
 HOLD_WINDOW = 40  # env steps after an attempt in which the lift must happen
-NEAR = 0.03  # metres: an attempt this near a cube's centre horizontally is near it (the correction's reach)
-HIGH = 0.01  # metres: a near attempt whose pinch point is this far above the cube's centre, or more, closes high
+NEAR = GraspCorrectionConfig.reach  # metres: an attempt this near a cube's centre horizontally is near it
+HIGH = GraspCorrectionConfig.height_tolerance  # metres: a near attempt whose pinch point is this far above the
+#                                                cube's centre (its grasp height), or more, closes high
 
 
 def _rising(flags: torch.Tensor) -> torch.Tensor:
@@ -70,11 +71,9 @@ def attempt_offsets(episode: TensorDictBase, attempts: torch.Tensor, cubes: list
     if not cubes:
         return []
     pinch, cube = episode.get(keys.EE_POS)[attempts], episode.get(keys.CUBE_POS)[attempts]  # (A, 3), (A, C, 3)
-    horizontal = (cube[..., :2] - pinch[:, None, :2]).norm(dim=-1)  # (A, C)
-    nearest = horizontal.argmin(-1)  # (A,)
-    rows = torch.arange(len(attempts))
-    height = pinch[:, 2] - cube[rows, nearest, 2]
-    return torch.stack([horizontal[rows, nearest], height], -1).tolist()
+    distance, nearest = (cube[..., :2] - pinch[:, None, :2]).norm(dim=-1).min(-1)  # (A,), (A,)
+    height = pinch[:, 2] - cube[torch.arange(len(attempts)), nearest, 2]
+    return torch.stack([distance, height], -1).tolist()
 
 
 def summarise_grasps(records: list[dict]) -> dict:

@@ -72,7 +72,7 @@ class GraspCorrectionConfig:
     def __post_init__(self):
         if not 0 < self.tolerance < self.reach:
             raise ValueError(f"grasp correction: tolerance={self.tolerance} must be in (0, reach={self.reach})")
-        if not 0 < self.height_tolerance or self.grasp_depth < 0:
+        if self.height_tolerance <= 0 or self.grasp_depth < 0:
             raise ValueError(
                 f"grasp correction: height_tolerance={self.height_tolerance} must be > 0 and "
                 f"grasp_depth={self.grasp_depth} >= 0"
