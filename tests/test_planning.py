@@ -165,6 +165,37 @@ def test_contact_term_rewards_touching_the_target_and_telescopes_with_the_runnin
     assert td["contact_max"].shape == (1, 2)
 
 
+def test_motion_penalty_charges_object_moves_that_start_without_contact_and_the_reward_still_adds_up():
+    class Touch(nn.Module):  # logits: object 0 is touched when its slot's first coordinate is above 1
+        def forward(self, flat):
+            slots = flat.reshape(-1, 4, 2)
+            return torch.stack([8 * (slots[:, 2, 0] - 1), torch.full_like(slots[:, 2, 0], -8.0)], dim=-1)
+
+    dyn = ToyDynamics(2, 2, lambda a: a)
+    dyn.cfg = CDiTConfig(num_slots=4, slot_dim=2, latent_dim=2, max_context=1)
+    cost = ObjectCentricCost(Touch(), lambda s: s.flatten(-2), lambda_plan=0.0, lambda_motion=3.0)
+    env = LatentEnv(dyn, num_objects=2, cost=cost, latent_dim=2)
+    slots, goal = torch.zeros(1, 1, 4, 2), torch.zeros(1, 4, 2)
+    goal[:, 2, 0] = 2.0
+    mask, ref = select_targets(slots[:, -1], goal, 0)
+    td = planning_start(slots, goal, mask, ref)
+    first_cost = env.cost(slots[:, -1], td["contact_max"], goal, mask, ref).item()
+    total, penalties = 0.0, []
+    for action in ([2.0, 0.0], [-2.0, 0.0]):  # out of contact to x=2, then back from x=2 (in contact)
+        before = td[HISTORY][:, -1].clone()
+        p_before = torch.sigmoid(8 * (before[:, 2, 0] - 1)).item()
+        td = env.step(td.set("action", torch.tensor([action])))
+        # object 0's slot moved 2 in one of its 2 coordinates (mean squared move 2), object 1 not: mean over 2
+        penalties.append(3.0 * 2.0 * (1 - p_before) / 2)
+        total += td["next", "reward"].item()
+        td = td["next"]
+    assert penalties[0] == pytest.approx(3.0, rel=1e-3) and penalties[1] < 1e-2
+    assert total == pytest.approx(first_cost - td[COST].item() - sum(penalties), abs=1e-5)
+    assert "_motion_penalty" not in td.keys() and "_before" not in td.keys()
+    with pytest.raises(ValueError, match="no contact head"):
+        ObjectCentricCost(lambda_motion=1.0)
+
+
 def test_target_selection():
     start = torch.zeros(4, 8)[None].expand(2, 4, 8).clone()
     goal = start.clone()

@@ -12,6 +12,8 @@ sigma: ${.paper.${task}.sigma}
 top_k: ${.paper.${task}.top_k}                         # M (elites)
 optim_steps: ${.paper.${task}.optim_steps}             # L
 lambda_plan: ${.paper.${task}.lambda_plan}
+lambda_motion: 0.0   # not in the paper: each imagined move also pays lambda_motion x the object motion the contact
+                     # head does not explain (worlddp.planning.cost.unexplained_motion); needs a contact run
 gap: 33              # env steps per latent action (not in the paper): T x gap must fit the world model's
                      # training windows (100 steps: 3 x 33 = 99), checked when the planner is built
 history: 1           # frames of slot history in the latent state

@@ -160,6 +160,7 @@ def _planner_info(planner_cfg: PlannerConfig) -> dict:
         "optim_steps": planner_cfg.optim_steps,
         "sigma": planner_cfg.sigma,
         "lambda_plan": planner_cfg.lambda_plan,
+        "lambda_motion": planner_cfg.lambda_motion,
     }
 
 

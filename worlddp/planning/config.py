@@ -40,6 +40,7 @@ class PlannerConfig:
     top_k: int = 10  # M
     optim_steps: int = 20  # L
     lambda_plan: float = 0.1  # weight of the contact cross-entropy
+    lambda_motion: float = 0.0  # weight of the per-move unexplained-motion penalty (0: off, the paper's cost)
     gap: int = 30
     history: int = 1  # frames of slot history in the latent state
     keep_means: bool = True  # PF: the particles are candidates of the next step too
@@ -126,7 +127,7 @@ def make_latent_env(
     """The latent env with the object-centric cost (contact term only when a head is given); with
     ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps; with ``prior`` its
     latent actions live in the prior's box (``TrainedWorldModel.latent_env`` passes one when ``cfg.prior``)."""
-    cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan)
+    cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan, cfg.lambda_motion)
     return LatentEnv(
         dynamics,
         num_objects,

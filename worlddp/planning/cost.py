@@ -5,6 +5,12 @@ maximum over the imagined trajectory of the contact head's per-object probabilit
 one-hot reference of the target object to manipulate. Slots 0 and 1 are the robot and the background; object i
 is slot 2 + i. The CE is the per-object binary cross-entropy, averaged over objects: contact with the
 target is rewarded and contact with any other object penalised.
+
+Optionally (``lambda_motion`` > 0, not in the paper) each imagined move also pays for the object motion the
+contact head does not explain: an object slot's squared move weighted by the probability that nothing
+touched the object in the frame the move starts from (``unexplained_motion``). A world model trained on
+little play data can imagine a cube grasped and carried within one latent action from a gripper that is
+nowhere near it; no policy can realise such a subgoal.
 """
 
 from __future__ import annotations
@@ -30,33 +36,64 @@ def contact_cross_entropy(contact: torch.Tensor, reference: torch.Tensor) -> tor
     return -(reference * p.log() + (1 - reference) * (1 - p).log()).mean(-1, keepdim=True)
 
 
+def unexplained_motion(before: torch.Tensor, after: torch.Tensor, contact_before: torch.Tensor) -> torch.Tensor:
+    """Object motion nothing touched off: slots (..., N, d) before and after a move and the contact
+    probabilities (..., O) before it -> (..., 1), the mean over objects of each object slot's mean squared
+    move times the probability that the object was not in contact when the move began."""
+    moved = (after - before)[..., FIRST_OBJECT_SLOT:, :].pow(2).mean(-1)  # (..., O)
+    return (moved * (1 - contact_before)).mean(-1, keepdim=True)
+
+
 class ObjectCentricCost(nn.Module):
-    """Terminal cost of an imagined state: ``forward(slots, contact_max, goal, target_mask, contact_ref)``.
+    """Terminal cost of an imagined state: ``forward(slots, contact_max, goal, target_mask, contact_ref)``,
+    and the optional per-move penalty ``motion_penalty(before, after)``.
 
     Args:
         contact_head: maps contact inputs to per-object logits (``None``: no contact term, the paper's
             "w/o CP" ablation).
         contact_input: maps slots (..., N, d) to the head's input (e.g. flattened slots).
         lambda_plan: weight of the contact term.
+        lambda_motion: weight of the unexplained-motion penalty of each move (0: off, the paper's cost; it
+            needs the contact head).
     """
 
     def __init__(
-        self, contact_head: nn.Module | None = None, contact_input: Callable | None = None, lambda_plan: float = 0.1
+        self,
+        contact_head: nn.Module | None = None,
+        contact_input: Callable | None = None,
+        lambda_plan: float = 0.1,
+        lambda_motion: float = 0.0,
     ):
         super().__init__()
         if contact_head is not None and contact_input is None:
             raise ValueError("a contact head needs its contact_input (slots -> head input)")
+        if lambda_motion < 0:
+            raise ValueError(f"lambda_motion={lambda_motion} must be >= 0 (0: no unexplained-motion penalty)")
+        if lambda_motion > 0 and contact_head is None:
+            raise ValueError(
+                f"lambda_motion={lambda_motion} weighs object motion by the contact head's probabilities, but there "
+                "is no contact head: give a contact run (contact_run=...) or set planner.lambda_motion=0"
+            )
         self.contact_head, self.contact_input, self.lambda_plan = contact_head, contact_input, float(lambda_plan)
+        self.lambda_motion = float(lambda_motion)
 
     @property
     def uses_contact(self) -> bool:
         return self.contact_head is not None and self.lambda_plan != 0.0
+
+    @property
+    def uses_motion(self) -> bool:
+        return self.lambda_motion > 0.0
 
     def contact_probs(self, slots: torch.Tensor) -> torch.Tensor:
         """(..., N, d) -> (..., O) contact probabilities of one imagined frame."""
         lead = slots.shape[:-2]
         inputs = self.contact_input(slots.reshape(-1, *slots.shape[-2:]))
         return torch.sigmoid(self.contact_head(inputs)).reshape(*lead, -1)
+
+    def motion_penalty(self, before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
+        """``lambda_motion`` x the unexplained motion of one imagined move: (..., N, d) twice -> (..., 1)."""
+        return self.lambda_motion * unexplained_motion(before, after, self.contact_probs(before))
 
     def forward(self, slots, contact_max, goal, target_mask, contact_ref) -> torch.Tensor:
         cost = object_slot_cost(slots, goal, target_mask)

@@ -7,7 +7,9 @@ raw actions, as DINO-WM, LeWM and WorldDP "w/o DP"); static observations:
 the goal slots, the target-object mask over slots and the contact reference. One step is a
 ``TensorDictSequential``: cost before, CDiT step, contact update, cost after, reward. The reward
 telescopes the terminal cost, r_t = C(s_{t-1}) - C(s_t), so ranking candidates by summed reward ranks
-them by the cost of their last state (``worlddp.planning.cost``).
+them by the cost of their last state (``worlddp.planning.cost``); with the cost's unexplained-motion
+penalty P (``lambda_motion``), r_t = C(s_{t-1}) - C(s_t) - P(s_{t-1}, s_t), so the ranking adds the
+moves' penalties to that cost.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ CONTACT_REF = "contact_ref"  # (O,): (multi-)hot over the target objects
 COST = "cost"  # (1,): the cost of the current imagined state
 _PREV_COST = "_prev_cost"  # (1,): intermediate of a step, not kept
 _LATENT = "_latent_action"  # (A,): a raw chunk's latent action, intermediate of a step
+_BEFORE = "_before"  # (N, d): the frame a move starts from, intermediate of a step
+_PENALTY = "_motion_penalty"  # (1,): the move's unexplained-motion penalty, intermediate of a step
 STATIC = (GOAL, TARGET_MASK, CONTACT_REF)
 
 
@@ -98,9 +102,25 @@ def _cost_module(cost: ObjectCentricCost, out_key: str) -> TensorDictModule:
     return TensorDictModule(_LastFrameCost(cost), in_keys=[HISTORY, CONTACT_MAX, *STATIC], out_keys=[out_key])
 
 
-class _Difference(nn.Module):
-    def forward(self, before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
-        return before - after
+class _LastFrame(nn.Module):
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        return history[..., -1, :, :]
+
+
+class _MotionPenalty(nn.Module):
+    def __init__(self, cost: ObjectCentricCost):
+        super().__init__()
+        self.cost = cost
+
+    def forward(self, before: torch.Tensor, history: torch.Tensor) -> torch.Tensor:
+        return self.cost.motion_penalty(before, history[..., -1, :, :])
+
+
+class _Reward(nn.Module):
+    """Cost before - cost after (- the move's penalty, when given)."""
+
+    def forward(self, before: torch.Tensor, after: torch.Tensor, penalty: torch.Tensor | None = None) -> torch.Tensor:
+        return before - after if penalty is None else before - after - penalty
 
 
 class LatentEnv(ModelBasedEnvBase):
@@ -148,6 +168,8 @@ class LatentEnv(ModelBasedEnvBase):
             )
         cost = cost if cost is not None else ObjectCentricCost()
         steps, latent = [_cost_module(cost, _PREV_COST)], "action"
+        if cost.uses_motion:
+            steps.append(TensorDictModule(_LastFrame(), in_keys=[HISTORY], out_keys=[_BEFORE]))
         if action_encoder is not None:
             steps.append(
                 TensorDictModule(_EncodeChunk(action_encoder, int(gap)), in_keys=["action"], out_keys=[_LATENT])
@@ -160,10 +182,12 @@ class LatentEnv(ModelBasedEnvBase):
         )
         if cost.uses_contact:
             steps.append(TensorDictModule(_ContactUpdate(cost), in_keys=[HISTORY, CONTACT_MAX], out_keys=[CONTACT_MAX]))
-        steps += [
-            _cost_module(cost, COST),
-            TensorDictModule(_Difference(), in_keys=[_PREV_COST, COST], out_keys=["reward"]),
-        ]
+        steps.append(_cost_module(cost, COST))
+        reward_in = [_PREV_COST, COST]
+        if cost.uses_motion:
+            steps.append(TensorDictModule(_MotionPenalty(cost), in_keys=[_BEFORE, HISTORY], out_keys=[_PENALTY]))
+            reward_in.append(_PENALTY)
+        steps.append(TensorDictModule(_Reward(), in_keys=reward_in, out_keys=["reward"]))
         if device is None:
             device = next((p.device for p in dynamics.parameters()), torch.device("cpu"))
         super().__init__(TensorDictSequential(*steps), device=device, batch_size=torch.Size([]))
