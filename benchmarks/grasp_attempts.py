@@ -16,7 +16,7 @@ import statistics
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
+from pipeline_runs import evaluation_config
 from tensordict.nn import TensorDictSequential
 
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before mujoco is imported)
@@ -35,20 +35,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = Path(args.run).resolve()
-    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None):
-        cfg = compose(
-            "evaluate",
-            overrides=[
-                f"task={args.task}",
-                f"suite={run}/suites/{args.task}-trajectory.json",
-                f"policy_run={run}/policy",
-                f"dynamics_run={run}/dynamics",
-                f"contact_run={run}/contact",
-                "planner=pf",
-                "planner.optim_steps=10",
-                *args.overrides,
-            ],
-        )
+    cfg = evaluation_config(run, args.task, args.overrides)
     method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
     budget = episode_budget(cfg, suite)
     policy = TensorDictSequential(EpisodeSeeding(cfg.seed), method.policy)

@@ -20,7 +20,7 @@ import statistics
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
+from pipeline_runs import evaluation_config
 from tensordict.nn import TensorDictSequential
 
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before mujoco is imported)
@@ -84,22 +84,12 @@ def main() -> None:
     print(f"{args.task}, first plans of episodes {start}..{stop - 1} ({run})")
     print("lambda_motion | first subgoals carrying an unreached cube | median cube move | median gripper-cube gap")
     for weight in args.lambdas:
-        with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base=None):
-            cfg = compose(
-                "evaluate",
-                overrides=[
-                    f"task={args.task}",
-                    f"suite={run}/suites/{args.task}-trajectory.json",
-                    f"policy_run={run}/policy",
-                    f"dynamics_run={run}/dynamics",
-                    f"contact_run={run}/contact",
-                    "planner=pf",
-                    "planner.optim_steps=10",
-                    f"planner.lambda_motion={weight}",
-                    "grasp_correction=false",  # the first plan comes before any grasp: the bare hierarchical policy
-                    *args.overrides,
-                ],
-            )
+        cfg = evaluation_config(
+            run,
+            args.task,
+            # the first plan comes before any grasp: the bare hierarchical policy
+            [f"planner.lambda_motion={weight}", "grasp_correction=false", *args.overrides],
+        )
         plans = first_plans(cfg, range(start, stop))
         carried, move, gap = summary(plans, cubes)
         print(f"{weight:13g} | {carried:3d} / {len(plans)} | {move * 100:5.1f} cm | {gap * 100:5.1f} cm")
