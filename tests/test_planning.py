@@ -194,6 +194,8 @@ def test_motion_penalty_charges_object_moves_that_start_without_contact_and_the_
     assert "_motion_penalty" not in td.keys() and "_before" not in td.keys()
     with pytest.raises(ValueError, match="no contact head"):
         ObjectCentricCost(lambda_motion=1.0)
+    with pytest.raises(ValueError, match="not robot, background and object slots"):
+        LatentEnv(dyn, num_objects=2, cost=cost, latent_dim=2, object_tokens=False)
 
 
 def test_target_selection():

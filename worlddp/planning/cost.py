@@ -10,7 +10,8 @@ Optionally (``lambda_motion`` > 0, not in the paper) each imagined move also pay
 contact head does not explain: an object slot's squared move weighted by the probability that nothing
 touched the object in the frame the move starts from (``unexplained_motion``). A world model trained on
 little play data can imagine a cube grasped and carried within one latent action from a gripper that is
-nowhere near it; no policy can realise such a subgoal.
+nowhere near it, a subgoal no policy can realise (on the entity-state track the penalty shortens such
+carries but lowers WorldDP's success: README, "The entity-state track").
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def contact_cross_entropy(contact: torch.Tensor, reference: torch.Tensor) -> tor
 
 
 def unexplained_motion(before: torch.Tensor, after: torch.Tensor, contact_before: torch.Tensor) -> torch.Tensor:
-    """Object motion nothing touched off: slots (..., N, d) before and after a move and the contact
+    """Object motion no contact explains: slots (..., N, d) before and after a move and the contact
     probabilities (..., O) before it -> (..., 1), the mean over objects of each object slot's mean squared
     move times the probability that the object was not in contact when the move began."""
     moved = (after - before)[..., FIRST_OBJECT_SLOT:, :].pow(2).mean(-1)  # (..., O)

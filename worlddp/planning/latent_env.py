@@ -167,6 +167,11 @@ class LatentEnv(ModelBasedEnvBase):
                 "background)"
             )
         cost = cost if cost is not None else ObjectCentricCost()
+        if cost.uses_motion and not object_tokens:
+            raise ValueError(
+                "the unexplained-motion penalty moves object slots, but these states are not robot, background and "
+                "object slots (patches?): set planner.lambda_motion=0"
+            )
         steps, latent = [_cost_module(cost, _PREV_COST)], "action"
         if cost.uses_motion:
             steps.append(TensorDictModule(_LastFrame(), in_keys=[HISTORY], out_keys=[_BEFORE]))
