@@ -21,7 +21,7 @@ from tensordict.nn import TensorDictSequential
 
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before mujoco is imported)
 from worlddp.envs import keys
-from worlddp.eval.grasps import HIGH, NEAR
+from worlddp.eval.grasps import HIGH, NEAR, attempt_steps, grasp_diagnostics, summarise_grasps
 from worlddp.eval.harness import EpisodeSeeding, _EnvFactory
 from worlddp.eval.methods import build_method, episode_budget, episode_suite
 
@@ -40,26 +40,23 @@ def main() -> None:
     budget = episode_budget(cfg, suite)
     policy = TensorDictSequential(EpisodeSeeding(cfg.seed), method.policy)
     start, stop = map(int, args.episodes.split(":"))
-    attempts = []  # (horizontal distance, height above the cube's centre), metres
+    records = []
     for index in range(start, stop):
         env = _EnvFactory(method, suite, budget, index, len(suite), cfg.seed)()
         with torch.no_grad():
             episode = env.rollout(budget, policy, break_when_any_done=False)
         env.close()
-        closing = (episode["action"][:, 4] > 0.2) & (episode[keys.GRIPPER_STATE][:, 0] < 0.5)
-        began = closing & ~torch.cat([closing.new_zeros(1), closing[:-1]])
-        for t in began.nonzero().squeeze(-1).tolist():
-            offset = episode[keys.CUBE_POS][t] - episode[keys.EE_POS][t]  # (C, 3)
-            nearest = int(offset[:, :2].norm(dim=-1).argmin())
-            horizontal, height = float(offset[nearest, :2].norm()), float(-offset[nearest, 2])
-            attempts.append((horizontal, height))
+        record = grasp_diagnostics(episode, args.task)
+        for t, (horizontal, height) in zip(attempt_steps(episode).tolist(), record["grasp_attempt_offsets"]):
             print(f"episode {index:2d} step {t:3d}: {horizontal * 100:5.1f} cm aside, {height * 100:5.1f} cm above")
         print(f"episode {index:2d}: success {bool(episode['next', keys.SUCCESS][-1])}")
-    near = [height for horizontal, height in attempts if horizontal <= NEAR]
-    median = statistics.median(h for h, _ in attempts) * 100 if attempts else float("nan")
+        records.append(record)
+    totals = summarise_grasps(records)
+    distances = [horizontal for r in records for horizontal, _ in r["grasp_attempt_offsets"]]
+    median = statistics.median(distances) * 100 if distances else float("nan")
     print(
-        f"{len(attempts)} attempts, {len(near)} within {NEAR * 100:.0f} cm of a cube horizontally, "
-        f"{sum(h >= HIGH for h in near)} of those {HIGH * 100:.0f} cm or more above its centre; "
+        f"{totals['grasp_attempts']} attempts, {totals['grasp_attempts_near']} within {NEAR * 100:.0f} cm of a cube "
+        f"horizontally, {totals['grasp_attempts_near_high']} of those {HIGH * 100:.0f} cm or more above its centre; "
         f"median horizontal distance {median:.1f} cm"
     )
 

@@ -24,9 +24,9 @@ from pipeline_runs import evaluation_config
 from tensordict.nn import TensorDictSequential
 
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before mujoco is imported)
-from worlddp.envs import get_task
 from worlddp.eval.harness import EpisodeSeeding, _EnvFactory
 from worlddp.eval.methods import build_method, episode_budget, episode_suite
+from worlddp.policy.grasp import graspable_entities
 from worlddp.policy.keys import PLAN_START, PLANNED
 
 CARRIED = 0.05  # m: a cube that moves more than this in a subgoal is carried
@@ -42,13 +42,13 @@ def first_plans(cfg, episodes: range) -> list[tuple[torch.Tensor, torch.Tensor]]
         raise SystemExit("this diagnostic reads entity states: give a pipeline run of the entity-state track")
     budget = episode_budget(cfg, suite)
     policy = TensorDictSequential(EpisodeSeeding(cfg.seed), method.policy)
+    to_world = lambda tokens: tokens * encoder.scale + encoder.mean  # noqa: E731
     plans = []
     for index in episodes:
         env = _EnvFactory(method, suite, budget, index, len(suite), cfg.seed)()
         with torch.no_grad():
             step = env.rollout(1, policy, break_when_any_done=False)[0]
         env.close()
-        to_world = lambda tokens: tokens * encoder.scale + encoder.mean  # noqa: E731
         plans.append((to_world(step[PLAN_START]), to_world(step[PLANNED])))
     return plans
 
@@ -78,8 +78,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     run = Path(args.run).resolve()
-    entities = get_task(args.task).entities
-    cubes = [i for i, name in enumerate(entities) if name.startswith("cube")]
+    cubes = graspable_entities(args.task)  # the cubes' rows among the entity tokens
     start, stop = map(int, args.episodes.split(":"))
     print(f"{args.task}, first plans of episodes {start}..{stop - 1} ({run})")
     print("lambda_motion | first subgoals carrying an unreached cube | median cube move | median gripper-cube gap")

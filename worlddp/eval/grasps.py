@@ -37,23 +37,28 @@ def _rising(flags: torch.Tensor) -> torch.Tensor:
     return (flags & ~before).nonzero().squeeze(-1)
 
 
-def grasp_diagnostics(episode: TensorDictBase, task: str, cfg: GraspCorrectionConfig | None = None) -> dict:
-    """Grasp attempts, held grasps and grasp corrections of one episode (T steps)."""
+def attempt_steps(episode: TensorDictBase, cfg: GraspCorrectionConfig | None = None) -> torch.Tensor:
+    """(A,) the steps of one episode (T steps) where a grasp attempt starts."""
     cfg = cfg or GraspCorrectionConfig()
     closing = (episode.get("action")[:, GRIPPER] > cfg.close_above) & (
         episode.get(keys.GRIPPER_STATE)[:, 0] < cfg.open_below
     )  # (T,)
-    attempts = _rising(closing)
+    return _rising(closing)
+
+
+def grasp_diagnostics(episode: TensorDictBase, task: str, cfg: GraspCorrectionConfig | None = None) -> dict:
+    """Grasp attempts, held grasps and grasp corrections of one episode (T steps)."""
+    attempts, steps = attempt_steps(episode, cfg), episode.shape[0]
     cubes = [i for i, name in enumerate(get_task(task).objects) if name.startswith("cube")]
     height = episode.get(("next", *keys.CUBE_POS))[..., 2]  # (T, C)
     touching = episode.get(("next", keys.CONTACT))[:, cubes]  # (T, C)
     held = 0
     for k, start in enumerate(attempts.tolist()):
-        end = min(len(closing), start + HOLD_WINDOW, *attempts[k + 1 : k + 2].tolist())
+        end = min(steps, start + HOLD_WINDOW, *attempts[k + 1 : k + 2].tolist())
         lifted = (height[start:end] - height[start]) >= LIFT
         held += bool((lifted & touching[start:end]).any())
     corrected = episode.get(CORRECTED, None)
-    corrected = torch.zeros_like(closing) if corrected is None else corrected[:, 0].bool()
+    corrected = torch.zeros(steps, dtype=torch.bool) if corrected is None else corrected[:, 0].bool()
     nothing = episode.get(NOTHING_IN_REACH, None)
     return {
         "grasp_attempts": len(attempts),
