@@ -181,3 +181,70 @@ def test_a_misspelt_ablation_row_is_refused_by_the_dry_run():
     exp = composed("pipeline", ["experiment=state-micro", "experiment.ablations=[wo_gcc]"]).experiment
     with pytest.raises(Exception, match="row/wo_gcc"):
         dry_run(exp, log=lambda *_: None)
+
+
+def _timing_recorder(tmp_path, fail: str | None = None):
+    """A stand-in interpreter that logs each stage's start and end times (and fails for stage ``fail``)."""
+    calls = tmp_path / "calls.txt"
+    recorder = tmp_path / "python"
+    failing = f'[ "$stage" = "{fail}" ] && exit 3\n' if fail else ""
+    recorder.write_text(
+        "#!/bin/sh\n"
+        'stage=$(basename "$(echo "$@" | sed "s/.*hydra.run.dir=//")")\n'
+        f'echo "start $stage $(date +%s.%N)" >> {calls}\n'
+        "sleep 0.5\n"
+        f"{failing}"
+        f'echo "end $stage $(date +%s.%N)" >> {calls}\n'
+    )
+    recorder.chmod(0o755)
+    return recorder, calls
+
+
+def _intervals(calls) -> dict:
+    times: dict = {}
+    for line in calls.read_text().splitlines():
+        event, stage, moment = line.split()
+        times.setdefault(stage, {})[event] = float(moment)
+    return times
+
+
+def test_concurrent_stages_run_at_once_and_the_others_one_after_another(tmp_path):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.pipeline.stages import run_pipeline
+
+    recorder, calls = _timing_recorder(tmp_path)
+    experiment = composed("pipeline", ["experiment=state-micro"]).experiment
+    records = run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None)
+    times = _intervals(calls)
+    together = ["dynamics", "contact", "policy"]
+    assert max(times[s]["start"] for s in together) < min(times[s]["end"] for s in together), "all three at once"
+    assert times["encode"]["end"] <= min(times[s]["start"] for s in together)
+    assert max(times[s]["end"] for s in together) <= times["evaluate_wm"]["start"]
+    assert [r["stage"] for r in records][:5] == ["collect", "encode", *together]
+    again = run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None)
+    assert {r["status"] for r in again} == {"skipped"}
+
+
+def test_a_failed_concurrent_stage_is_named_and_the_others_keep_their_cards(tmp_path):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.pipeline.stages import run_pipeline
+
+    recorder, calls = _timing_recorder(tmp_path, fail="contact")
+    experiment = composed("pipeline", ["experiment=state-micro"]).experiment
+    with pytest.raises(RuntimeError, match="stage contact failed"):
+        run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None)
+    cards = {p.parent.name for p in (tmp_path / "run").glob("*/stage.json")}
+    assert cards == {"collect", "encode", "dynamics", "policy"}, "the finished stages resume as done"
+    assert "evaluate_wm" not in _intervals(calls), "nothing after the group runs"
+
+
+def test_an_experiment_concurrent_that_may_not_run_at_once_is_refused():
+    from worlddp.pipeline.dry_run import composed, dry_run
+
+    exp = composed("pipeline", ["experiment=state-micro", "experiment.concurrent=[policy,evaluate_wm]"]).experiment
+    with pytest.raises(ValueError, match=r"\['evaluate_wm'\] may not run concurrently"):
+        dry_run(exp, log=lambda *_: None)
+    exp = composed("pipeline", ["experiment=state-micro"]).experiment
+    exp.policy.append("policy.imagined_goals=RUN")  # the policy now reads the finished dynamics run
+    with pytest.raises(ValueError, match="leave policy out of experiment.concurrent"):
+        dry_run(exp, log=lambda *_: None)

@@ -4,12 +4,14 @@ the task's entities, windows and chunks vs. the episode length, the planner's bu
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.envs import get_task
 from worlddp.envs.entities import ENTITY_WIDTH
 from worlddp.modules.backbones import DinoV2, PixelPatches
-from worlddp.pipeline.stages import override_value, rendition_of, states_of
+from worlddp.pipeline.stages import override_value, plan_stages, rendition_of, stage_groups, states_of
 from worlddp.planning import PlannerConfig
 from worlddp.planning.config import check_time_scale
 from worlddp.runs.builders import (
@@ -152,6 +154,7 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
                     "batch": 0,
                 }
             )
+    stage_groups(exp, plan_stages(exp, Path("DRY")))  # refuses an experiment.concurrent that may not run at once
     for row in exp.get("ablations") or []:  # composing the row's evaluation refuses a row conf/row/ lacks
         composed("evaluate", [f"task={exp.task}", f"row={row}", "runs=DRY", *exp.evaluate])
     log(

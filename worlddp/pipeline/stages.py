@@ -20,6 +20,7 @@ import hashlib
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -197,47 +198,93 @@ def _digest(previous: str, stage: Stage, command: list[str]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+CONCURRENT = ("dynamics", "contact", "policy")  # the stages that may run at once: each reads only the state cache
+
+
+def stage_groups(exp: DictConfig, stages: list[Stage]) -> list[list[Stage]]:
+    """``stages`` in order, one per group, except that the stages ``exp.concurrent`` names (some of
+    ``CONCURRENT``, consecutive in the plan) form one group, run at the same time."""
+    names = list(exp.get("concurrent") or [])
+    if not names:
+        return [[stage] for stage in stages]
+    unknown = sorted(set(names) - set(CONCURRENT))
+    if unknown:
+        raise ValueError(f"experiment.concurrent={names}: {unknown} may not run concurrently; choose from {CONCURRENT}")
+    if "dynamics" in names and "policy" in names and "policy.imagined_goals" in " ".join(exp.policy):
+        raise ValueError(
+            "experiment.concurrent runs dynamics and policy at once, but the policy's policy.imagined_goals reads "
+            "the finished dynamics run: leave policy out of experiment.concurrent"
+        )
+    positions = [k for k, stage in enumerate(stages) if stage.name in names]
+    first, last = positions[0], positions[-1]
+    return [[s] for s in stages[:first]] + [stages[first : last + 1]] + [[s] for s in stages[last + 1 :]]
+
+
 def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=print, device: str = "cpu") -> list[dict]:
     """Run (or skip) every stage, the models on ``device``; returns one record per stage with its status
     and seconds."""
     python = python or sys.executable
     root.mkdir(parents=True, exist_ok=True)
     stages = plan_stages(exp, root)
-    digest, records, began = "", [], time.perf_counter()
-    for k, stage in enumerate(stages, 1):
-        run_dir = root / stage.name
-        caches = {
-            SLOTS_PLACEHOLDER: _cache(root, STATE_CACHES[states_of(exp)]),
-            PATCHES_PLACEHOLDER: _cache(root, "patches"),
-            RUNS_PLACEHOLDER: str(root),
-        }
-        command = stage.command(python, run_dir, caches)
-        digest = _digest(digest, stage, command)
-        card_path = run_dir / STAGE_CARD
-        card = json.loads(card_path.read_text()) if card_path.exists() else None
-        if card is not None and card["hash"] != digest:
-            raise RuntimeError(
-                f"stage {stage.name} in {root} was run with other settings (hash {card['hash']}, now {digest}); "
-                f"run the pipeline into another directory (hydra.run.dir=...) or delete {run_dir} and what follows it"
-            )
-        if card is not None:
-            log(f"[{k}/{len(stages)}] {stage.name}: done before in {card['seconds']:.0f} s, skipped")
-            records.append({"stage": stage.name, "status": "skipped", "seconds": card["seconds"]})
-            continue
-        if stage.name in TRAINING and (run_dir / CHECKPOINT).exists():
-            command.insert(-1, "resume=true")  # an interrupted run continues from its checkpoint
-        if device != "cpu" and stage.recipe in DEVICE_KEYS:
-            command.insert(-1, f"{DEVICE_KEYS[stage.recipe]}={device}")
-        log(f"[{k}/{len(stages)}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
-        start = time.perf_counter()
-        result = subprocess.run(command, capture_output=True, text=True)
+    digest, records, began, k = "", [], time.perf_counter(), 0
+    for group in stage_groups(exp, stages):
+        due = []  # (position, stage, command, digest) of the group's stages to run
+        for stage in group:
+            k += 1
+            run_dir = root / stage.name
+            caches = {
+                SLOTS_PLACEHOLDER: _cache(root, STATE_CACHES[states_of(exp)]),
+                PATCHES_PLACEHOLDER: _cache(root, "patches"),
+                RUNS_PLACEHOLDER: str(root),
+            }
+            command = stage.command(python, run_dir, caches)
+            digest = _digest(digest, stage, command)
+            card_path = run_dir / STAGE_CARD
+            card = json.loads(card_path.read_text()) if card_path.exists() else None
+            if card is not None and card["hash"] != digest:
+                raise RuntimeError(
+                    f"stage {stage.name} in {root} was run with other settings (hash {card['hash']}, now {digest}); "
+                    f"run the pipeline into another directory (hydra.run.dir=...) or delete {run_dir} and what "
+                    "follows it"
+                )
+            if card is not None:
+                log(f"[{k}/{len(stages)}] {stage.name}: done before in {card['seconds']:.0f} s, skipped")
+                records.append({"stage": stage.name, "status": "skipped", "seconds": card["seconds"]})
+                continue
+            if stage.name in TRAINING and (run_dir / CHECKPOINT).exists():
+                command.insert(-1, "resume=true")  # an interrupted run continues from its checkpoint
+            if device != "cpu" and stage.recipe in DEVICE_KEYS:
+                command.insert(-1, f"{DEVICE_KEYS[stage.recipe]}={device}")
+            due.append((k, stage, command, digest))
+        records += _run_at_once(due, root, len(stages), began, log)
+    return records
+
+
+def _run_at_once(due: list[tuple], root: Path, total: int, began: float, log) -> list[dict]:
+    """Launch the ``due`` stages together, wait for all, write the card of each that succeeded, then raise
+    for the first that failed (what the others wrote is kept, so a rerun resumes from it)."""
+    running = []
+    for k, stage, command, digest in due:
+        log(f"[{k}/{total}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
+        stderr = tempfile.TemporaryFile(mode="w+")
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, text=True)
+        running.append((k, stage, command, digest, process, stderr, time.perf_counter()))
+    records, failures = [], []
+    for k, stage, command, digest, process, stderr, start in running:
+        returncode = process.wait()
         seconds = time.perf_counter() - start
-        if result.returncode != 0:
-            raise RuntimeError(
-                f"stage {stage.name} failed after {seconds:.0f} s: {' '.join(command)}\n{result.stderr[-3000:]}"
-            )
+        stderr.seek(0)
+        tail = stderr.read()[-3000:]
+        stderr.close()
+        if returncode != 0:
+            failures.append(f"stage {stage.name} failed after {seconds:.0f} s: {' '.join(command)}\n{tail}")
+            continue
+        run_dir = root / stage.name
         run_dir.mkdir(parents=True, exist_ok=True)
-        card_path.write_text(json.dumps({"hash": digest, "seconds": seconds, "command": command}, indent=1))
-        log(f"[{k}/{len(stages)}] {stage.name}: done in {seconds:.0f} s")
+        card = {"hash": digest, "seconds": seconds, "command": command}
+        (run_dir / STAGE_CARD).write_text(json.dumps(card, indent=1))
+        log(f"[{k}/{total}] {stage.name}: done in {seconds:.0f} s")
         records.append({"stage": stage.name, "status": "ran", "seconds": seconds})
+    if failures:
+        raise RuntimeError("\n".join(failures))
     return records
