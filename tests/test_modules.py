@@ -132,7 +132,7 @@ class _Toy(nn.Module):
         self.net = nn.Sequential(nn.Linear(4, 16), nn.Dropout(0.2), nn.Linear(16, 1))
 
 
-def _toy_trainer(out_dir: Path, crash_at: int | None = None) -> Trainer:
+def _toy_trainer(out_dir: Path, crash_at: int | None = None, steps: int = 12) -> Trainer:
     torch.manual_seed(123)
     model = _Toy()
     generator = torch.Generator().manual_seed(0)
@@ -148,7 +148,7 @@ def _toy_trainer(out_dir: Path, crash_at: int | None = None) -> Trainer:
     def loss_fn(model, batch):
         return {"loss": ((model.net(batch["x"]) - batch["y"]) ** 2).mean()}
 
-    cfg = TrainConfig(steps=12, lr=1e-2, ckpt_every=4, log_every=1, seed=0)
+    cfg = TrainConfig(steps=steps, lr=1e-2, ckpt_every=4, log_every=1, seed=0)
     return Trainer(model, loss_fn, sample, generator, cfg, out_dir)
 
 
@@ -165,6 +165,12 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert resumed.step == 12
     for a, b in zip(straight.model.parameters(), resumed.model.parameters()):
         assert torch.equal(a, b)
+
+
+def test_a_run_whose_warmup_is_one_step_trains(tmp_path):
+    trainer = _toy_trainer(tmp_path, steps=10)  # 10 % warm-up of 10 steps: one step, a division by zero in OneCycleLR
+    trainer.fit(progress=False)
+    assert trainer.step == 10
 
 
 def test_backbone_and_cache_mismatch_raise(tmp_path):

@@ -147,11 +147,14 @@ class Trainer:
         self.cfg, self.out_dir, self.logger, self.evaluate = cfg, Path(out_dir), logger, evaluate
         params = [p for p in model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.AdamW(params, lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
+        warmup = cfg.warmup_fraction
+        if cfg.steps > 2 and math.isclose(warmup * cfg.steps, 1.0):  # OneCycleLR divides by (warmup steps - 1)
+            warmup = 2 / cfg.steps
         self.scheduler = torch.optim.lr_scheduler.OneCycleLR(
             self.optimizer,
             max_lr=cfg.lr,
             total_steps=cfg.steps,
-            pct_start=cfg.warmup_fraction,
+            pct_start=warmup,
             anneal_strategy="cos",
             div_factor=25.0,
             final_div_factor=cfg.lr / 25.0 / cfg.final_lr,
