@@ -9,11 +9,16 @@ render: []
 backbone: []
 oce: []
 # The world model: 5 frames at random increasing steps in 100; the CDiT gets a 128-wide embedding of the 9-d tokens.
-dynamics: [batch_size=64, threads=2, dynamics.window=100, dynamics.hidden=128, dynamics.depth=6, action_encoder.hidden=64,
+dynamics: [batch_size=64, threads=1, dynamics.window=100, dynamics.hidden=128, dynamics.depth=6, action_encoder.hidden=64,
            action_encoder.depth=2, action_encoder.heads=2, train.steps=3000, train.lr=3e-4, train.final_lr=1e-7, train.eval_every=1000]
-contact: [batch_size=256, threads=2, train.steps=1000, train.eval_every=250]
-policy: [policy=dp40, policy.hidden=128, policy.depth=4, batch_size=64, threads=2, train.steps=4000, train.lr=3e-4,
-         train.final_lr=1e-6, train.weight_decay=1e-6, train.eval_every=1000]
+contact: [batch_size=256, threads=1, train.steps=1000, train.eval_every=250]
+# The DP: no dropout and a 10x learning rate for its few thousand steps (Chi et al.'s 0.3 and the paper's 1e-4 suit
+# 100 000+ steps): at 1 000 steps its sampled chunks are 0.69 of the zero chunk's MSE, against 1.27 with those
+# (benchmarks/dp_training.py), and a step costs two thirds.
+policy: [policy=dp40, policy.hidden=128, policy.depth=4, policy.dropout=0.0, batch_size=64, threads=1, train.steps=6000,
+         train.lr=3e-3, train.final_lr=1e-6, train.weight_decay=1e-6, train.eval_every=1000]
+# The three trainings read only the state cache: they run at the same time, one thread each (two cores here).
+concurrent: [dynamics, contact, policy]
 evaluate_wm: []                                             # the planner's moves: 3 x 33 steps
 evaluate: [workers=2, videos=0, planner.optim_steps=10]     # L = 10 (paper: 20) to fit the hour; no images, so no videos
 suites:
