@@ -192,6 +192,7 @@ def _timing_recorder(tmp_path, fail: str | None = None):
         "#!/bin/sh\n"
         'stage=$(basename "$(echo "$@" | sed "s/.*hydra.run.dir=//")")\n'
         f'echo "start $stage $(date +%s.%N)" >> {calls}\n'
+        '[ "$stage" = dynamics ] && sleep 1.5\n'
         "sleep 0.5\n"
         f"{failing}"
         f'echo "end $stage $(date +%s.%N)" >> {calls}\n'
@@ -221,6 +222,8 @@ def test_concurrent_stages_run_at_once_and_the_others_one_after_another(tmp_path
     assert times["encode"]["end"] <= min(times[s]["start"] for s in together)
     assert max(times[s]["end"] for s in together) <= times["evaluate_wm"]["start"]
     assert [r["stage"] for r in records][:5] == ["collect", "encode", *together]
+    seconds = {r["stage"]: r["seconds"] for r in records}
+    assert seconds["contact"] < 1.5 < seconds["dynamics"], "each stage's own time, not the group's"
     again = run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None)
     assert {r["status"] for r in again} == {"skipped"}
 

@@ -24,6 +24,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, NamedTuple
 
 from omegaconf import DictConfig
 
@@ -260,31 +261,53 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
     return records
 
 
+class _Running(NamedTuple):
+    position: int
+    stage: Stage
+    command: list[str]
+    digest: str
+    process: subprocess.Popen
+    stderr: IO[str]
+    start: float
+
+
 def _run_at_once(due: list[tuple], root: Path, total: int, began: float, log) -> list[dict]:
-    """Launch the ``due`` stages together, wait for all, write the card of each that succeeded, then raise
-    for the first that failed (what the others wrote is kept, so a rerun resumes from it)."""
+    """Launch the ``due`` stages together, write the card of each as it succeeds, and once all have ended
+    raise for those that failed (what the others wrote is kept, so a rerun resumes from it). Returns their
+    records in the plan's order."""
     running = []
     for k, stage, command, digest in due:
         log(f"[{k}/{total}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
         stderr = tempfile.TemporaryFile(mode="w+")
         process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, text=True)
-        running.append((k, stage, command, digest, process, stderr, time.perf_counter()))
-    records, failures = [], []
-    for k, stage, command, digest, process, stderr, start in running:
-        returncode = process.wait()
-        seconds = time.perf_counter() - start
-        stderr.seek(0)
-        tail = stderr.read()[-3000:]
-        stderr.close()
-        if returncode != 0:
-            failures.append(f"stage {stage.name} failed after {seconds:.0f} s: {' '.join(command)}\n{tail}")
+        running.append(_Running(k, stage, command, digest, process, stderr, time.perf_counter()))
+    records, failures = {}, []
+    for run in _as_they_finish(running):
+        seconds = time.perf_counter() - run.start  # its own time: it has just ended
+        run.stderr.seek(0)
+        tail = run.stderr.read()[-3000:]
+        run.stderr.close()
+        if run.process.returncode != 0:
+            failures.append(f"stage {run.stage.name} failed after {seconds:.0f} s: {' '.join(run.command)}\n{tail}")
             continue
-        run_dir = root / stage.name
+        run_dir = root / run.stage.name
         run_dir.mkdir(parents=True, exist_ok=True)
-        card = {"hash": digest, "seconds": seconds, "command": command}
+        card = {"hash": run.digest, "seconds": seconds, "command": run.command}
         (run_dir / STAGE_CARD).write_text(json.dumps(card, indent=1))
-        log(f"[{k}/{total}] {stage.name}: done in {seconds:.0f} s")
-        records.append({"stage": stage.name, "status": "ran", "seconds": seconds})
+        log(f"[{run.position}/{total}] {run.stage.name}: done in {seconds:.0f} s")
+        records[run.position] = {"stage": run.stage.name, "status": "ran", "seconds": seconds}
     if failures:
         raise RuntimeError("\n".join(failures))
-    return records
+    return [records[k] for k in sorted(records)]
+
+
+def _as_they_finish(running: list[_Running], poll_seconds: float = 0.2):
+    """``running`` in the order its processes end, each as soon as it has ended."""
+    waiting = list(running)
+    while waiting:
+        ended = [run for run in waiting if run.process.poll() is not None]
+        for run in ended:
+            waiting.remove(run)
+            yield run
+        if waiting and not ended:
+            time.sleep(poll_seconds)
