@@ -8,10 +8,10 @@ Each setting trains the run's policy stage afresh (its own ``stage.json`` comman
 overrides and ``train.steps`` last) for ``--steps`` steps into a temporary directory, one after the other,
 and the table gives its steps per second and its validation ratio (the MSE of DDIM-sampled chunks to the
 held-out true ones over the zero chunk's; the stage's own metric). The reference row is a deterministic
-MLP regressor from the same context to the chunk, trained on the same pairs: its ratio estimates the
-share of the chunk that the context leaves unexplained, and a sampler that matched the true conditional
-distribution would sit at about twice it (a sample misses the conditional mean by as much as the truth
-does), which is the floor the sampled ratio can reach.
+MLP regressor from the same context to the chunk, trained on the same pairs: its ratio estimates from
+above the share of the chunk that the context leaves unexplained, and a sampler that matched the true
+conditional distribution misses by about twice that share (a sample misses the conditional mean by as much
+as the truth does): a scale for the sampled ratios, not a bound on them.
 """
 
 from __future__ import annotations
@@ -94,9 +94,9 @@ def main() -> None:
         for k, setting in enumerate(args.setting or DEFAULT_SETTINGS):
             result = train_setting(args.run, setting, args.steps, args.threads, Path(tmp) / str(k))
             rows.append([setting, args.steps, f"{result['steps_per_s']:.2f}", f"{result['ratio_to_zero']:.2f}"])
-    floor = regressor_ratio(args.run, args.regressor_steps, args.threads)
-    reference = f"MLP regressor (x 2: {2 * floor:.2f}, the sampler's floor)"
-    rows.append([reference, args.regressor_steps, "–", f"{floor:.2f}"])
+    unexplained = regressor_ratio(args.run, args.regressor_steps, args.threads)
+    reference = f"MLP regressor (x 2: {2 * unexplained:.2f}, a matched sampler's miss if it were the mean)"
+    rows.append([reference, args.regressor_steps, "–", f"{unexplained:.2f}"])
     print(f"{args.run}: cpu, {args.threads} thread(s)")
     print_table(["setting", "steps", "steps / s", "sampled chunk MSE / zero chunk's"], rows)
 
