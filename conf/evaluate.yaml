@@ -32,6 +32,8 @@ steps_per_subgoal: null  # env steps each subgoal is tracked (null: worlddp the 
                          # action stands for; hecrl the DP's horizon, one chunk each)
 behind_ratio: 0.5     # worlddp: replan from the observation when a subgoal's tracking ends farther from it than
                       # this fraction of the move it asked for (null: never; the plan's subgoals run out first)
+leave_placed: false   # worlddp: once the object the contact term asks to touch is placed (within 0.1 of its start
+                      # distance), ask for no contact instead (not in the paper: its reference keeps asking)
 stages: null          # worlddp: per-stage cost targets (null: the task's, e.g. one cube at a time)
 replan_every: null    # DP actions played per chunk before resampling (null: worlddp 10, closed loop on each subgoal;
                       # dp and hecrl the whole chunk)

@@ -16,7 +16,7 @@ from worlddp.modules.oce import ObjectCentricEncoder, OCEConfig
 from worlddp.modules.state_encoders import SlotEncoder
 from worlddp.modules.world_model import flatten_slots
 from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
-from worlddp.planning.latent_env import LatentEnv
+from worlddp.planning.latent_env import CONTACT_REF, LatentEnv
 from worlddp.policy import ChunkExecutor
 from worlddp.policy.hierarchical import (
     HierarchicalPolicy,
@@ -39,9 +39,10 @@ SIZE, DIM = 32, 8
 
 
 def tiny_worlddp(
-    task: str, stages=None, steps_per_subgoal: int = 3, horizon: int = 2, behind_ratio=None, skip_placed=False
+    task: str, stages=None, steps_per_subgoal: int = 3, horizon: int = 2, behind_ratio=None, **source_options
 ) -> HierarchicalPolicy:
-    """Untrained, tiny models of the right shapes for ``task`` (32 px images, 8-d slots)."""
+    """Untrained, tiny models of the right shapes for ``task`` (32 px images, 8-d slots); ``source_options``
+    go to ``PlannedSubgoals``."""
     torch.manual_seed(0)
     n = len(get_task(task).entities)
     backbone = make_backbone("pixels", 4)
@@ -62,7 +63,7 @@ def tiny_worlddp(
     planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, cost, latent_dim=4, gap=5), horizon, 1, 8, 2)
     from worlddp.policy.hierarchical import DEFAULT_STAGES
 
-    source = PlannedSubgoals(planner, stages or DEFAULT_STAGES[task], skip_placed=skip_placed)
+    source = PlannedSubgoals(planner, stages or DEFAULT_STAGES[task], **source_options)
     scheduler = SubgoalScheduler(
         source, encoder, steps_per_subgoal, behind_ratio=behind_ratio, scored=scored_objects(task)
     )
@@ -147,6 +148,29 @@ def test_placed_cubes_are_skipped():
     assert source._next_unplaced(0, slots, goal, 0, start_distance) == 1
     assert source._next_unplaced(2, slots, goal, 0, start_distance) == 2
     assert source._next_unplaced(0, goal, goal, 0, start_distance) == 0, "all placed: the stage stands"
+
+
+@pytest.mark.parametrize("leave_placed", [False, True])
+def test_a_placed_object_is_left_alone_only_with_leave_placed(leave_placed):
+    source = tiny_worlddp("cube-single", leave_placed=leave_placed).scheduler.source
+    references = []
+    source.planner.register_forward_pre_hook(lambda module, args: references.append(args[0][CONTACT_REF]))
+    goal = torch.zeros(1, 3, DIM)  # robot, background, cube
+    away, placed = goal.clone(), goal.clone()
+    away[:, 2] += 1.0
+    placed[:, 0] += 1.0  # only the arm differs from the goal
+    for slots in (away, placed):
+        source(
+            slots,
+            goal,
+            torch.zeros(1, dtype=torch.long),
+            torch.zeros(1, 3),
+            torch.zeros(1, 3),
+            torch.zeros(1, dtype=torch.long),
+            torch.ones(1, 1),
+        )
+    assert references[0].tolist() == [[1.0]], "a cube away from its goal is the one to touch"
+    assert references[1].tolist() == ([[0.0]] if leave_placed else [[1.0]])
 
 
 def test_the_policy_state_persists_under_a_collector():

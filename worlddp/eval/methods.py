@@ -177,6 +177,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
         wm.seeds(planner_cfg),
         len(get_task(cfg.task).objects),
         skip_placed=cfg.task == "cube-triple",
+        leave_placed=cfg.leave_placed,
     )
     replan_every = cfg.replan_every or min(DEFAULT_REPLAN_EVERY, trained.policy.cfg.horizon)
     executor = ChunkExecutor(
@@ -199,6 +200,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
             "steps_per_subgoal": steps,
             "replan_every": replan_every,
             "behind_ratio": cfg.behind_ratio,
+            "leave_placed": cfg.leave_placed,
             "stages": stages,
             "policy_horizon": trained.policy.cfg.horizon,
             "contact": wm.contact_head is not None,

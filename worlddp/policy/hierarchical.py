@@ -81,6 +81,13 @@ def object_distances(slots: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     return (slots - goal)[..., FIRST_OBJECT_SLOT:, :].pow(2).mean(-1)
 
 
+def placed_objects(slots: torch.Tensor, goal: torch.Tensor, start_distance: torch.Tensor) -> torch.Tensor:
+    """(..., N, d) twice and the episode's start distances (..., O) -> (..., O) bool: each object's slot is within
+    ``PLACED_RATIO`` of the largest start distance from the goal's."""
+    reach = PLACED_RATIO * start_distance.amax(-1, keepdim=True).clamp(min=1e-12)  # (..., 1)
+    return object_distances(slots, goal) <= reach
+
+
 def slot_distance(slots: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """(..., N, d) -> (...): mean squared distance over every slot."""
     return (slots - goal).pow(2).mean((-1, -2))
@@ -96,6 +103,9 @@ class PlannedSubgoals(nn.Module):
         seeds: optional keypoint seeds for the particle filter (read ``ee_pos``).
         num_objects: the task's objects (needed for states without object slots: patches).
         skip_placed: stages whose target objects are already placed are skipped (cube-triple).
+        leave_placed: once the object the contact term asks to touch is placed, it asks for no contact
+            at all (not in the paper, whose one-hot reference keeps rewarding contact with an object
+            already at its goal, and so plans that push it off again or toggle a button back).
     """
 
     def __init__(
@@ -105,6 +115,7 @@ class PlannedSubgoals(nn.Module):
         seeds: KeypointSeeds | None = None,
         num_objects: int | None = None,
         skip_placed: bool = False,
+        leave_placed: bool = False,
     ):
         super().__init__()
         if planner.env.observation_spec["slot_history"].shape[0] != 1:
@@ -114,7 +125,7 @@ class PlannedSubgoals(nn.Module):
         if not stages:
             raise ValueError("stages must list at least one target")
         self.planner, self.seeds, self.stages, self.num_objects = planner, seeds, list(stages), num_objects
-        self.horizon, self.skip_placed = planner.planning_horizon, skip_placed
+        self.horizon, self.skip_placed, self.leave_placed = planner.planning_horizon, skip_placed, leave_placed
 
     def _target(self, stage: int, chosen: int):
         target = self.stages[stage % len(self.stages)]
@@ -122,7 +133,7 @@ class PlannedSubgoals(nn.Module):
 
     def _next_unplaced(self, stage: int, slots, goal, chosen: int, start_distance) -> int:
         """The first stage from ``stage`` on whose target objects are not all placed (``stage`` if all are)."""
-        placed = object_distances(slots, goal) <= PLACED_RATIO * start_distance.max().clamp(min=1e-12)  # (O,)
+        placed = placed_objects(slots, goal, start_distance)  # (O,)
         for offset in range(len(self.stages)):
             target = self._target(stage + offset, chosen)
             indices = range(len(placed)) if target == "all" else [target] if isinstance(target, int) else list(target)
@@ -143,7 +154,9 @@ class PlannedSubgoals(nn.Module):
             select_targets(slots[i], goal[i], self._target(int(stage[i]), int(chosen[i])), self.num_objects)
             for i in range(len(slots))
         ]
-        mask, ref = torch.stack([t[0] for t in targets]), torch.stack([t[1] for t in targets])
+        mask, ref = torch.stack([t[0] for t in targets]), torch.stack([t[1] for t in targets])  # (R, N), (R, O)
+        if self.leave_placed:
+            ref = ref * ~placed_objects(slots, goal, start_distance)  # a placed reference object: no contact wanted
         start = planning_start(slots[:, None], goal, mask, ref)
         if self.seeds is not None:
             start.set(INIT_MEANS, self.seeds(ee_pos))
