@@ -22,6 +22,7 @@ from worlddp.policy.hierarchical import (
     HierarchicalPolicy,
     PlannedSubgoals,
     SubgoalScheduler,
+    imagined_over_observed,
     scored_objects,
 )
 from worlddp.policy.keys import (
@@ -171,6 +172,17 @@ def test_a_placed_object_is_left_alone_only_with_leave_placed(leave_placed):
         )
     assert references[0].tolist() == [[1.0]], "a cube away from its goal is the one to touch"
     assert references[1].tolist() == ([[0.0]] if leave_placed else [[1.0]])
+
+
+def test_the_plan_ratio_is_taken_only_while_the_target_is_away_from_its_goal():
+    goal = torch.zeros(2, 3, DIM)  # robot, background, cube
+    target = torch.tensor([[0.0, 0.0, 1.0]] * 2)
+    observed, imagined = goal.clone(), goal.clone()
+    observed[0, 2] += 1.0  # away: cost 1
+    observed[1, 2] += 0.01  # placed: cost 1e-4, within 0.1 of the start distance
+    imagined[:, 2] += 0.5  # cost 0.25
+    ratios = imagined_over_observed(imagined, observed, goal, target, torch.ones(2, 1))
+    assert ratios.tolist() == [[0.25], [0.0]], "a placed target's near-zero cost gives no ratio, not 2 500"
 
 
 def test_the_policy_state_persists_under_a_collector():

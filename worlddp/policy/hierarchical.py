@@ -88,6 +88,22 @@ def placed_objects(slots: torch.Tensor, goal: torch.Tensor, start_distance: torc
     return object_distances(slots, goal) <= reach
 
 
+def imagined_over_observed(
+    imagined: torch.Tensor,
+    observed: torch.Tensor,
+    goal: torch.Tensor,
+    target: torch.Tensor,
+    start_distance: torch.Tensor,
+) -> torch.Tensor:
+    """The plan ratio: (R, N, d) the plan's last imagined frame, the observed slots and the goal, (R, N) the target
+    mask, (R, O) the episode's start distances -> (R, 1): the imagined target-slot cost over the observed one, or 0
+    (no ratio) where the targets are already placed, since a ratio of two near-zero costs says nothing of the plan."""
+    now = object_slot_cost(observed, goal, target)  # (R, 1)
+    away = now > PLACED_RATIO * start_distance.amax(-1, keepdim=True).clamp(min=1e-12)  # (R, 1)
+    ratio = object_slot_cost(imagined, goal, target) / now.clamp(min=1e-12)
+    return torch.where(away, ratio, torch.zeros_like(ratio))
+
+
 def slot_distance(slots: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """(..., N, d) -> (...): mean squared distance over every slot."""
     return (slots - goal).pow(2).mean((-1, -2))
@@ -339,8 +355,9 @@ class SubgoalScheduler(TensorDictModuleBase):
             if hasattr(self.encoder, "project"):  # states the encoder knows to be impossible are put right
                 planned[rows] = self.encoder.project(planned[rows])
             seconds[rows] = synced_clock(goal.device) - began
-            observed = object_slot_cost(slots[rows], goal[rows], target[rows]).clamp(min=1e-12)
-            plan_ratio[rows] = object_slot_cost(planned[rows, -1], goal[rows], target[rows]) / observed
+            plan_ratio[rows] = imagined_over_observed(
+                planned[rows, -1], slots[rows], goal[rows], target[rows], start_distance[rows]
+            )
             plan_start[rows], index[rows], count[rows], stage[rows] = slots[rows], 0, 0, planned_stage.unsqueeze(-1) + 1
         current = planned[rows_all, index.squeeze(-1)]  # (B, N, d)
         new_subgoal = (

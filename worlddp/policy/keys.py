@@ -28,7 +28,8 @@ TARGET = ("hl", "target_mask")  # (N,): the slots the last plan's cost looked at
 TRACKING = ("hl", "tracking")  # (2,): at the step a subgoal's tracking ended, (observed slots' distance to it,
 #                                the distance of the move it asked for); zeros elsewhere
 PLAN_RATIO = ("hl", "plan_ratio")  # (1,): at a planning step, the plan's last imagined frame's target-slot cost / the
-#                                    observed frame's (below 1: the plan nears the goal in imagination); 0 elsewhere
+#                                    observed frame's (below 1: the plan nears the goal in imagination); 0 elsewhere,
+#                                    and where the targets were already placed (no distance left to shrink)
 NEW_SUBGOAL = (
     "hl",
     "new_subgoal",
