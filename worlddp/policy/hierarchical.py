@@ -81,11 +81,15 @@ def object_distances(slots: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     return (slots - goal)[..., FIRST_OBJECT_SLOT:, :].pow(2).mean(-1)
 
 
+def placed_reach(start_distance: torch.Tensor) -> torch.Tensor:
+    """(..., O) the episode's start distances -> (..., 1): the distance within which an object counts as placed."""
+    return PLACED_RATIO * start_distance.amax(-1, keepdim=True).clamp(min=1e-12)
+
+
 def placed_objects(slots: torch.Tensor, goal: torch.Tensor, start_distance: torch.Tensor) -> torch.Tensor:
     """(..., N, d) twice and the episode's start distances (..., O) -> (..., O) bool: each object's slot is within
     ``PLACED_RATIO`` of the largest start distance from the goal's."""
-    reach = PLACED_RATIO * start_distance.amax(-1, keepdim=True).clamp(min=1e-12)  # (..., 1)
-    return object_distances(slots, goal) <= reach
+    return object_distances(slots, goal) <= placed_reach(start_distance)
 
 
 def imagined_over_observed(
@@ -99,7 +103,7 @@ def imagined_over_observed(
     mask, (R, O) the episode's start distances -> (R, 1): the imagined target-slot cost over the observed one, or 0
     (no ratio) where the targets are already placed, since a ratio of two near-zero costs says nothing of the plan."""
     now = object_slot_cost(observed, goal, target)  # (R, 1)
-    away = now > PLACED_RATIO * start_distance.amax(-1, keepdim=True).clamp(min=1e-12)  # (R, 1)
+    away = now > placed_reach(start_distance)  # (R, 1)
     ratio = object_slot_cost(imagined, goal, target) / now.clamp(min=1e-12)
     return torch.where(away, ratio, torch.zeros_like(ratio))
 
