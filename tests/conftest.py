@@ -18,6 +18,17 @@ torch.set_num_threads(1)
 
 TEST_IMAGE_SIZE = 64
 
+# A session fixture is built once per xdist worker that uses it; the tests of each costly one share a
+# group, so that ``pytest -n 2 --dist loadgroup`` (the README's command) builds it once.
+SHARED_ONCE = ("micro_pipeline", "tiny_runs")
+
+
+def pytest_collection_modifyitems(items) -> None:
+    for item in items:
+        fixture = next((name for name in SHARED_ONCE if name in item.fixturenames), None)
+        if fixture is not None:
+            item.add_marker(pytest.mark.xdist_group(fixture))
+
 
 @pytest.fixture(scope="session", params=list(TASKS))
 def task_env(request):
