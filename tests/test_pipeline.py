@@ -4,6 +4,7 @@ paper experiments pass their dry run, and an inconsistent override fails naming 
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -226,6 +227,21 @@ def test_concurrent_stages_run_at_once_and_the_others_one_after_another(tmp_path
     assert seconds["contact"] < 1.5 < seconds["dynamics"], "each stage's own time, not the group's"
     again = run_pipeline(experiment, tmp_path / "run", python=str(recorder), log=lambda line: None)
     assert {r["status"] for r in again} == {"skipped"}
+
+
+def test_the_pipeline_time_counts_concurrent_stages_once_and_pauses_not_at_all(tmp_path):
+    from worlddp.pipeline.report import stage_time_table
+    from worlddp.pipeline.stages import STAGE_CARD
+
+    # (stage, end, seconds): b and c ran beside a; d ran after a pause of 100 s (a resumed run)
+    for name, end, seconds in [("a", 1000, 60), ("b", 990, 30), ("c", 1020, 50), ("d", 1200, 80)]:
+        card = tmp_path / name / STAGE_CARD
+        card.parent.mkdir()
+        card.write_text(json.dumps({"seconds": seconds}))
+        os.utime(card, (end, end))
+    table = stage_time_table(tmp_path)
+    assert table[4:8] == ["| b | 30 |", "| a | 60 |", "| c | 50 |", "| d | 80 |"], "in the order they ended"
+    assert table[8] == "| all, concurrent stages counted once | 160 (2.7 min) |", "not the sum, 220"
 
 
 def test_a_failed_concurrent_stage_is_named_and_the_others_keep_their_cards(tmp_path):

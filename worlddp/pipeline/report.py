@@ -40,6 +40,36 @@ def _curves(stage_dir: Path, stage: str, names: list[str] | None) -> dict:
     return {f.stem: _read_curve(f) for f in files if f.exists()}
 
 
+def busy_seconds(spans: list[tuple[float, float]]) -> float:
+    """The length of the union of (start, end) spans: time in which at least one stage ran, so that
+    concurrent stages count once and the pauses between resumed runs not at all."""
+    total, reach = 0.0, float("-inf")
+    for start, end in sorted(spans):
+        if end > reach:
+            total += end - max(start, reach)
+            reach = end
+    return total
+
+
+def stage_time_table(root: Path) -> list[str]:
+    """Markdown lines: each stage's wall time in run order, and the pipeline's. A stage's card is written
+    as it ends (its file time) and holds its wall time, which gives the stage's span."""
+    cards = sorted(root.glob(f"*/{STAGE_CARD}"), key=lambda p: p.stat().st_mtime)  # run order
+    if not cards:
+        return []
+    seconds = {p.parent.name: json.loads(p.read_text())["seconds"] for p in cards}
+    total = busy_seconds([(p.stat().st_mtime - seconds[p.parent.name], p.stat().st_mtime) for p in cards])
+    return [
+        "## Time per stage",
+        "",
+        "| stage | seconds |",
+        "|---|---|",
+        *[f"| {name} | {s:.0f} |" for name, s in seconds.items()],
+        f"| all, concurrent stages counted once | {total:.0f} ({total / 60:.1f} min) |",
+        "",
+    ]
+
+
 def write_pipeline_report(root: Path, experiment: str) -> Path:
     lines = [f"# WorldDP pipeline: experiment {experiment}", ""]
     runs = gather([p for p in sorted(root.glob("eval-*")) if p.is_dir()])
@@ -87,21 +117,7 @@ def write_pipeline_report(root: Path, experiment: str) -> Path:
             if (Path(r["run"]) / "distance.png").exists()
         ]
         lines.append("")
-    cards = {
-        p.parent.name: json.loads(p.read_text())
-        for p in sorted(root.glob(f"*/{STAGE_CARD}"), key=lambda p: p.stat().st_mtime)
-    }  # run order
-    if cards:
-        total = sum(c["seconds"] for c in cards.values())
-        lines += [
-            "## Time per stage",
-            "",
-            "| stage | seconds |",
-            "|---|---|",
-            *[f"| {k} | {c['seconds']:.0f} |" for k, c in cards.items()],
-            f"| all | {total:.0f} ({total / 60:.1f} min) |",
-            "",
-        ]
+    lines += stage_time_table(root)
     lines += ["## Learning curves (validation)", ""]
     for stage, (logged_as, title, names) in CURVES.items():
         series = _curves(root / stage, logged_as, names)
