@@ -54,11 +54,11 @@ def busy_seconds(spans: list[tuple[float, float]]) -> float:
 def stage_time_table(root: Path) -> list[str]:
     """Markdown lines: each stage's wall time in run order, and the pipeline's. A stage's card is written
     as it ends (its file time) and holds its wall time, which gives the stage's span."""
-    cards = sorted(root.glob(f"*/{STAGE_CARD}"), key=lambda p: p.stat().st_mtime)  # run order
-    if not cards:
+    ends = sorted((p.stat().st_mtime, p) for p in root.glob(f"*/{STAGE_CARD}"))  # run order
+    if not ends:
         return []
-    seconds = {p.parent.name: json.loads(p.read_text())["seconds"] for p in cards}
-    total = busy_seconds([(p.stat().st_mtime - seconds[p.parent.name], p.stat().st_mtime) for p in cards])
+    seconds = {p.parent.name: json.loads(p.read_text())["seconds"] for _, p in ends}
+    total = busy_seconds([(end - seconds[p.parent.name], end) for end, p in ends])
     return [
         "## Time per stage",
         "",
