@@ -198,6 +198,29 @@ def test_motion_penalty_charges_object_moves_that_start_without_contact_and_the_
         LatentEnv(dyn, num_objects=2, cost=cost, latent_dim=2, object_tokens=False)
 
 
+def test_running_cost_ranks_plans_by_every_imagined_frame_and_prefers_reaching_the_goal_early():
+    goal = torch.tensor([1.0, 0.0])
+    terminal, running = (
+        LatentEnv(ToyDynamics(2, 2, lambda a: a), num_objects=1, latent_dim=2, running_cost=flag)
+        for flag in (False, True)
+    )
+    early, late = torch.tensor([[[1.0, 0.0], [0.0, 0.0]]]), torch.tensor([[[0.0, 0.0], [1.0, 0.0]]])
+    returns = {}
+    for name, env in (("terminal", terminal), ("running", running)):
+        costs = ParticleFilterPlanner(env, 2, 1, 2, 1).evaluate(
+            toy_start(goal).unsqueeze(0), torch.cat([early, late])[None]
+        )[0]
+        returns[name] = costs.squeeze(0).tolist()  # (early, late)
+    # both end on the goal: equal under the terminal cost (start cost 0.5 - end cost 0), while the running
+    # return is minus each frame's cost summed: 0 + 0 for the early plan, 0.5 + 0 for the late one
+    assert returns["terminal"] == pytest.approx([0.5, 0.5])
+    assert returns["running"] == pytest.approx([0.0, -0.5])
+    torch.manual_seed(0)
+    out = ParticleFilterPlanner(running, 2, 10, 200, 10, sigma=0.5)(toy_start(goal))
+    first = out[SUBGOALS][0, 2]  # the first imagined frame's object slot
+    assert (first - goal).pow(2).mean().item() < 0.01, first
+
+
 def test_target_selection():
     start = torch.zeros(4, 8)[None].expand(2, 4, 8).clone()
     goal = start.clone()

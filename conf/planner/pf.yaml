@@ -14,6 +14,8 @@ optim_steps: ${.paper.${task}.optim_steps}             # L
 lambda_plan: ${.paper.${task}.lambda_plan}
 lambda_motion: 0.0   # not in the paper: each imagined move also pays lambda_motion x the object motion the contact
                      # head does not explain (worlddp.planning.cost.unexplained_motion); needs a contact run
+running_cost: false  # not in the paper: rank plans by the cost summed over every imagined frame, not the last one's
+                     # (a plan that lets a held cube go and imagines taking it again later then costs more)
 gap: 33              # env steps per latent action (not in the paper): T x gap must fit the world model's
                      # training windows (100 steps: 3 x 33 = 99), checked when the planner is built
 history: 1           # frames of slot history in the latent state

@@ -161,6 +161,7 @@ def _planner_info(planner_cfg: PlannerConfig) -> dict:
         "sigma": planner_cfg.sigma,
         "lambda_plan": planner_cfg.lambda_plan,
         "lambda_motion": planner_cfg.lambda_motion,
+        "running_cost": planner_cfg.running_cost,
     }
 
 

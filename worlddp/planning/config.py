@@ -41,6 +41,7 @@ class PlannerConfig:
     optim_steps: int = 20  # L
     lambda_plan: float = 0.1  # weight of the contact cross-entropy
     lambda_motion: float = 0.0  # weight of the per-move unexplained-motion penalty (0: off, the paper's cost)
+    running_cost: bool = False  # rank plans by the cost summed over all imagined frames (False: the last, the paper)
     gap: int = 30
     history: int = 1  # frames of slot history in the latent state
     keep_means: bool = True  # PF: the particles are candidates of the next step too
@@ -140,6 +141,7 @@ def make_latent_env(
         compile=cfg.compile,
         bf16=cfg.bf16,
         action_prior=prior,
+        running_cost=cfg.running_cost,
     )
 
 

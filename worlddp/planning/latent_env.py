@@ -9,7 +9,9 @@ the goal slots, the target-object mask over slots and the contact reference. One
 telescopes the terminal cost, r_t = C(s_{t-1}) - C(s_t), so ranking candidates by summed reward ranks
 them by the cost of their last state (``worlddp.planning.cost``); with the cost's unexplained-motion
 penalty P (``lambda_motion``), r_t = C(s_{t-1}) - C(s_t) - P(s_{t-1}, s_t), so the ranking adds the
-moves' penalties to that cost.
+moves' penalties to that cost. With ``running_cost`` (not in the paper) r_t = -C(s_t) (- P), so candidates
+are ranked by the cost summed over every imagined frame: a plan that lets a held object go and imagines
+taking it again later costs more than one that keeps it on its way.
 """
 
 from __future__ import annotations
@@ -123,6 +125,13 @@ class _Reward(nn.Module):
         return before - after if penalty is None else before - after - penalty
 
 
+class _RunningReward(nn.Module):
+    """- the cost after the move (- the move's penalty, when given)."""
+
+    def forward(self, after: torch.Tensor, penalty: torch.Tensor | None = None) -> torch.Tensor:
+        return -after if penalty is None else -after - penalty
+
+
 class LatentEnv(ModelBasedEnvBase):
     """The slot world model and the object-centric cost as a ``ModelBasedEnvBase`` with ``batch_size=()``
     (any input batch works).
@@ -141,6 +150,8 @@ class LatentEnv(ModelBasedEnvBase):
         bf16: run the CDiT step under bfloat16 autocast.
         action_prior: where the latents of real action chunks of ``gap`` steps live; the action spec is
             then their box (``Bounded``) and the planners sample in units of their spread.
+        running_cost: reward each step with minus the cost of its imagined frame, so that the return ranks
+            candidates by the cost summed over all their frames (False: the paper's terminal cost).
         device: where the env's specs live (default: the CDiT's device).
     """
 
@@ -157,6 +168,7 @@ class LatentEnv(ModelBasedEnvBase):
         compile: bool = False,
         bf16: bool = False,
         action_prior: LatentPrior | None = None,
+        running_cost: bool = False,
         device=None,
     ):
         if not 1 <= history <= dynamics.cfg.max_context:
@@ -172,7 +184,7 @@ class LatentEnv(ModelBasedEnvBase):
                 "the unexplained-motion penalty moves object slots, but these states are not robot, background and "
                 "object slots (patches?): set planner.lambda_motion=0"
             )
-        steps, latent = [_cost_module(cost, _PREV_COST)], "action"
+        steps, latent = ([] if running_cost else [_cost_module(cost, _PREV_COST)]), "action"
         if cost.uses_motion:
             steps.append(TensorDictModule(_LastFrame(), in_keys=[HISTORY], out_keys=[_BEFORE]))
         if action_encoder is not None:
@@ -188,11 +200,12 @@ class LatentEnv(ModelBasedEnvBase):
         if cost.uses_contact:
             steps.append(TensorDictModule(_ContactUpdate(cost), in_keys=[HISTORY, CONTACT_MAX], out_keys=[CONTACT_MAX]))
         steps.append(_cost_module(cost, COST))
-        reward_in = [_PREV_COST, COST]
+        reward_in = [COST] if running_cost else [_PREV_COST, COST]
         if cost.uses_motion:
             steps.append(TensorDictModule(_MotionPenalty(cost), in_keys=[_BEFORE, HISTORY], out_keys=[_PENALTY]))
             reward_in.append(_PENALTY)
-        steps.append(TensorDictModule(_Reward(), in_keys=reward_in, out_keys=["reward"]))
+        reward = _RunningReward() if running_cost else _Reward()
+        steps.append(TensorDictModule(reward, in_keys=reward_in, out_keys=["reward"]))
         if device is None:
             device = next((p.device for p in dynamics.parameters()), torch.device("cpu"))
         super().__init__(TensorDictSequential(*steps), device=device, batch_size=torch.Size([]))
