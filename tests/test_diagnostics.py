@@ -16,8 +16,9 @@ from worlddp.eval.diagnostics import (
 from worlddp.policy.keys import PLAN_RATIO, TRACKING
 
 
-def _cube_episode(distances: list[float]) -> TensorDict:
-    """A cube-single episode whose cube lies ``distances[t]`` metres from its goal along x after step t."""
+def _cube_episode(distances: list[float], start_contact: bool = False) -> TensorDict:
+    """A cube-single episode whose cube lies ``distances[t]`` metres from its goal along x after step t, the
+    gripper touching it at the first step when ``start_contact``."""
     steps = len(distances)
     goal = torch.zeros(steps, 1, 3)
     after = torch.zeros(steps, 1, 3)
@@ -28,9 +29,12 @@ def _cube_episode(distances: list[float]) -> TensorDict:
     tracking[2] = torch.tensor([0.5, 1.0])
     plan_ratio = torch.zeros(steps, 1)
     plan_ratio[0] = 0.2
+    contact = torch.zeros(steps, 1, dtype=torch.bool)
+    contact[0] = start_contact
     return TensorDict(
         {
             keys.CUBE_POS: before,
+            keys.CONTACT: contact,
             keys.GOAL_CUBE_POS: goal,
             TRACKING: tracking,
             PLAN_RATIO: plan_ratio,
@@ -49,6 +53,8 @@ def test_distances_success_at_any_step_tracking_and_plans_of_an_episode():
         0.1,
     ]
     assert record["success_any_step"] and record["tracking"] == [[0.5, 1.0]] and record["plan_ratios"] == [0.2]
+    assert record["start_contact"] is False
+    assert episode_diagnostics(_cube_episode([0.25, 0.1, 0.2], start_contact=True), "cube-single")["start_contact"]
     assert scored_names("scene-direct") == ["button_0", "button_1", "drawer", "window"], (
         "the scene's cube is not scored"
     )
@@ -68,10 +74,15 @@ def test_a_failed_episode_is_put_at_the_level_its_figures_point_at():
             "final_distance": [0.1],
             "success_any_step": False,
             "failure_level": "world model",
+            "start_contact": True,
         },
         base
         | {"initial_distance": [0.2], "final_distance": [0.3], "success_any_step": True, "failure_level": "planning"},
     ]
+    records.append(records[0] | {"success": True, "failure_level": None, "start_contact": False})
     summary = summarise_diagnostics(records)
-    assert abs(summary["median_final_over_initial"] - 1.0) < 1e-9 and summary["success_any_step"] == 0.5
+    assert abs(summary["median_final_over_initial"] - 0.5) < 1e-9 and summary["success_any_step"] == 1 / 3
     assert summary["failures"] == {"planning": 1, "world model": 1}
+    # the episode without the key (an older record) counts in neither group
+    assert (summary["episodes_start_contact"], summary["success_start_contact"]) == (1, 0.0)
+    assert (summary["episodes_start_free"], summary["success_start_free"]) == (1, 1.0)

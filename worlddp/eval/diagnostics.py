@@ -12,6 +12,11 @@ metres (the scene's cube is not scored). The failure level of a failed WorldDP e
 * ``world model``: plans and tracking both look right in slot space, yet the objects are not at their
   goals: the imagined states and the real ones part ways (or the OCE does not see the difference);
 * ``policy`` for methods without a planner (DP alone).
+
+Episodes of a trajectory suite start at a frame of play, some with an object already in the gripper's
+hold (``start_contact``: the gripper touches an object at the first step); success is also given apart for
+the episodes that start so and for the others, since the two ask different things of the planner (keep
+carrying, or go and take the object).
 """
 
 from __future__ import annotations
@@ -57,6 +62,7 @@ def episode_diagnostics(episode: TensorDictBase, task: str) -> dict:
         "best_distance": after.min(0).values.tolist(),
         "distance_curve": [round(v, 4) for v in after.mean(-1).tolist()],
         "success_any_step": bool(episode["next", keys.SUCCESS].any()),
+        "start_contact": bool(episode[0].get(keys.CONTACT).any()),
     }
     tracking = episode.get(TRACKING, None)
     if tracking is not None:
@@ -94,6 +100,10 @@ def summarise_diagnostics(records: list[dict]) -> dict:
         "median_final_over_initial": statistics.median(ratio(r) for r in records) if records else None,
         "success_any_step": sum(r["success_any_step"] for r in records) / max(1, len(records)),
     }
+    for name, starts in (("contact", True), ("free", False)):
+        rows = [r for r in records if r.get("start_contact") is starts]
+        out[f"episodes_start_{name}"] = len(rows)
+        out[f"success_start_{name}"] = sum(r["success"] for r in rows) / len(rows) if rows else None
     tracking = [err / move for r in records for err, move in r.get("tracking", []) if move > 0]
     plans = [p for r in records for p in r.get("plan_ratios", [])]
     out["median_tracking_ratio"] = statistics.median(tracking) if tracking else None

@@ -21,6 +21,10 @@ SUMMARY_KEYS = (
     "success_window",
     "button_press",
     "success_any_step",
+    "episodes_start_contact",
+    "success_start_contact",
+    "episodes_start_free",
+    "success_start_free",
     "median_final_over_initial",
     "median_tracking_ratio",
     "median_plan_ratio",
@@ -114,19 +118,21 @@ def results_markdown(metrics: dict) -> str:
 
 
 def diagnostics_table(runs: list[dict]) -> str:
-    """Per run: success, success at any step, the median final / initial distance, the median tracking and
+    """Per run: success, success at any step, success apart for the episodes that start with the gripper
+    touching an object and for the others, the median final / initial distance, the median tracking and
     plan ratios and the failed episodes per level."""
     lines = [
-        "| run | suite | episodes | success | at any step | final / initial distance | tracking / move | plan ratio "
-        "| failed at |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| run | suite | episodes | success | at any step | starting in contact (episodes) | starting free "
+        "(episodes) | final / initial distance | tracking / move | plan ratio | failed at |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
         cell = lambda key: "–" if r.get(key) is None else f"{r[key]:.2f}"  # noqa: E731
+        start = lambda name: f"{cell(f'success_start_{name}')} ({r.get(f'episodes_start_{name}', '–')})"  # noqa: E731
         failures = ", ".join(f"{level} {n}" for level, n in (r.get("failures") or {}).items()) or "–"
         lines.append(
             f"| {method_label(r)} | {r.get('suite_kind', '?')} | {r['episodes']} | {r['success']:.2f} | "
-            f"{cell('success_any_step')} | "
+            f"{cell('success_any_step')} | {start('contact')} | {start('free')} | "
             f"{cell('median_final_over_initial')} | {cell('median_tracking_ratio')} | {cell('median_plan_ratio')} | "
             f"{failures} |"
         )
