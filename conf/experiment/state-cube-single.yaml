@@ -20,7 +20,10 @@ policy: [policy=dp40, policy.hidden=128, policy.depth=4, policy.dropout=0.0, bat
 # The three trainings read only the state cache: they run at the same time, one thread each (two cores here).
 concurrent: [dynamics, contact, policy]
 evaluate_wm: []                                             # the planner's moves: 3 x 33 steps
-evaluate: [workers=2, videos=0, planner.optim_steps=10]     # L = 10 (paper: 20) to fit the hour; no images, so no videos
+# L = 10 (paper: 20) to fit the hour; no images, so no videos. The running cost (not in the paper; conf/planner/pf.yaml):
+# with the terminal cost the first subgoal often lets a cube that starts in the gripper go (README, "A cost on every
+# imagined frame": 36 % -> 48 % on the test suite, 34 % -> 48 % on a validation suite, same models).
+evaluate: [workers=2, videos=0, planner.optim_steps=10, planner.running_cost=true]
 suites:
   trajectory: [episodes=50]                                 # the paper's protocol: the state 100 steps later in held-out play
 planners: [pf]                                              # WorldDP (PF); DP40 is always evaluated too
