@@ -12,6 +12,7 @@ dynamics: [batch_size=64, threads=1, dynamics.window=100, dynamics.hidden=128, d
 policy: [policy=dp40, policy.hidden=128, policy.depth=4, policy.dropout=0.0, batch_size=64, threads=1, train.steps=3000,
          train.lr=3e-3, train.final_lr=1e-6, train.weight_decay=1e-6, train.eval_every=1000]   # as state-cube-single's
 evaluate_wm: [planner_horizon=2]                           # the scene's planner: 2 x 33 steps
-# The paper's terminal cost here: the running cost (state-cube-single.yaml) was measured on the cube tasks only.
+# The paper's terminal cost here: with the running cost (state-cube-single.yaml) scene-direct scored 30 % against 34 %
+# (README, "A cost on every imagined frame").
 evaluate: [workers=2, videos=0, planner.optim_steps=10]
 also_evaluate: [scene-composite]
