@@ -86,7 +86,7 @@ def main(argv: list[str]) -> None:
             start_costs.append(object_slot_cost(slots[:, -1], goal, mask).item())
             torch.manual_seed(k)
             if seeds is not None:
-                start.set(INIT_MEANS, seeds(rows[keys.EE_POS][:1]))
+                start.set(INIT_MEANS, seeds(rows[keys.EE_POS][:1], slots[:, -1]))
             out = planner(start)
             costs.append(out[PLAN_COST].item())
             distances.append(plan_latent_distance(out[PLAN], prior)["plan_latent_distance_ratio"])

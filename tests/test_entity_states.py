@@ -166,6 +166,19 @@ def test_the_cache_holds_the_normalised_tokens_an_env_observes_in_the_same_state
     env.close()
 
 
+def test_nearby_play_seeds_read_each_chunks_start_tokens_from_the_state_cache(entity_dataset):
+    from worlddp.planning.models import TrainedWorldModel
+
+    root, name = entity_dataset
+    wm = TrainedWorldModel("cube-single", root, name, {}, None, None, None, None, True)
+    chunks, starts = wm.play_chunks(5, 8, starts=True)  # (8, 5, 5), (8, 3, 9)
+    assert torch.equal(chunks, wm.play_chunks(5, 8)), "the same draw with and without the starts"
+    data, cache = PlayData(root), open_slots(root, name)
+    rows = data.chunk_rows(8, 5, seed=0)  # the models' draws use seed 0 (PRIOR_SEED)
+    assert torch.equal(chunks, data.storage[rows.reshape(-1)]["action"].reshape(8, 5, 5).float())
+    assert torch.equal(starts, cache[SLOTS][rows[:, 0]].float()) and starts.shape == (8, 3, ENTITY_WIDTH)
+
+
 def test_a_cache_of_another_dataset_is_refused_and_an_incomplete_dataset_is_not_encoded(entity_dataset, tmp_path):
     root, name = entity_dataset
     other = tmp_path / "other"

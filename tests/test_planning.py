@@ -287,6 +287,24 @@ def test_play_seeds_are_real_sequences_and_keypoint_seeds_take_real_yaw_and_grip
     )
 
 
+def test_nearby_play_seeds_are_the_sequences_that_started_nearest_the_current_state():
+    from worlddp.planning.seeds import PlaySeeds
+
+    encoder = ActionEncoder(ActionEncoderConfig(hidden=32, depth=1, heads=2))
+    sequences = torch.rand(6, 3, 4, 5) * 2 - 1
+    starts = torch.arange(6.0)[:, None, None].expand(6, 2, 3)  # (K, N, d): sequence k started at k everywhere
+    seeds = PlaySeeds(encoder, sequences, num_seeds=2, starts=starts)
+    states = torch.stack([torch.full((2, 3), 4.2), torch.full((2, 3), 0.4)])  # (B=2, N, d)
+    raw = seeds.raw_chunks(torch.zeros(2, 3), states)  # (2, 2, 3, 4, 5)
+    assert torch.equal(raw[0], sequences[[4, 5]]) and torch.equal(raw[1], sequences[[0, 1]])
+    assert torch.equal(seeds(torch.zeros(2, 3), states), seeds.latents[torch.tensor([[4, 5], [0, 1]])])
+    with pytest.raises(ValueError, match="call seeds\\(ee_pos, states\\)"):
+        seeds(torch.zeros(2, 3))
+    with pytest.raises(ValueError, match="one start per sequence"):
+        PlaySeeds(encoder, sequences, num_seeds=2, starts=starts[:5])
+    assert PlannerConfig(seeds="nearby").seeds == "nearby"
+
+
 def test_planner_config_checks_and_seed_shape_errors():
     with pytest.raises(ValueError, match="not one of"):
         PlannerConfig(name="gd")

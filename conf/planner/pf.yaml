@@ -22,8 +22,9 @@ history: 1           # frames of slot history in the latent state
 keep_means: true     # the particles are candidates of the next step too (pseudo-code: false)
 anneal: 0.1          # the last iteration's sigma as a fraction of the first, geometric (1: the paper's constant sigma);
                      # a constant sigma cannot refine a plan (benchmarks/planners_quadratic.py)
-seeds: play          # play: the first iteration ranks Q real sequences of T play chunks | keypoints: the paper's
-                     # straight paths to workspace keypoints | none: start at the prior's mean
+seeds: play          # play: the first iteration ranks Q real sequences of T play chunks | nearby: the Q that
+                     # started nearest the current state | keypoints: the paper's straight paths to workspace
+                     # keypoints | none: start at the prior's mean
 prior: true          # search where the latents of real play chunks of gap steps live (sigma in units of their spread)
 temperature: 0.5     # MPPI (unused by the PF)
 compile: false       # torch.compile the CDiT step (benchmarks/planning.py --compile)

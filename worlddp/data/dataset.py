@@ -208,6 +208,11 @@ class PlayData:
     def action_chunks(self, count: int, length: int, split: str = "train", seed: int = 0) -> torch.Tensor:
         """``count`` chunks (count, length, 5) of ``length`` consecutive stored actions inside one episode,
         drawn with ``seed`` (the planners' prior over latent actions and the seeds' yaw and gripper)."""
+        rows = self.chunk_rows(count, length, split, seed)
+        return self._columns.get(dk.ACTION)[rows.reshape(-1)].reshape(count, length, -1).float()
+
+    def chunk_rows(self, count: int, length: int, split: str = "train", seed: int = 0) -> torch.Tensor:
+        """The stored rows (count, length) of the chunks ``action_chunks`` draws with the same arguments."""
         if not 1 <= length < self.episode_len:
             raise ValueError(
                 f"chunks of {length} actions must be in 1..{self.episode_len - 1} (the episode length is "
@@ -218,8 +223,7 @@ class PlayData:
         generator = torch.Generator().manual_seed(seed)
         episode = slots[torch.randint(len(slots), (count,), generator=generator)]
         first = torch.randint(self.episode_len - length + 1, (count,), generator=generator)
-        rows = (episode * self.episode_len + first)[:, None] + torch.arange(length)  # (count, length)
-        return self._columns.get(dk.ACTION)[rows.reshape(-1)].reshape(count, length, -1).float()
+        return (episode * self.episode_len + first)[:, None] + torch.arange(length)  # (count, length)
 
     def contact_frequency(self) -> torch.Tensor:
         """(num_objects,) fraction of stored frames in which the gripper touches each object."""

@@ -68,7 +68,7 @@ def plan_between_frames(cfg: DictConfig, out_dir: Path) -> dict:
     torch.manual_seed(cfg.seed)
     began = time.perf_counter()
     if seeds is not None:
-        start.set(INIT_MEANS, seeds(rows[keys.EE_POS][-1:]))
+        start.set(INIT_MEANS, seeds(rows[keys.EE_POS][-1:], history[:, -1]))
     out = planner(start)
     seconds = time.perf_counter() - began
     metrics = {

@@ -23,7 +23,7 @@ from worlddp.planning.seeds import KeypointSeeds, PlaySeeds
 PLAY_SEQUENCES = 4096  # real play sequences in the library of play seeds
 
 PLANNERS = ("pf", "cem", "mppi")
-SEEDS = ("play", "keypoints", "none")
+SEEDS = ("play", "nearby", "keypoints", "none")
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,8 @@ class PlannerConfig:
     gap: int = 30
     history: int = 1  # frames of slot history in the latent state
     keep_means: bool = True  # PF: the particles are candidates of the next step too
-    seeds: str = "play"  # PF: play (real play sequences) | keypoints (the paper's) | none (the prior's mean)
+    seeds: str = "play"  # PF: play (real play sequences) | nearby (those that started nearest the current state) |
+    #                      keypoints (the paper's) | none (the prior's mean)
     prior: bool = True  # search where the latents of real play chunks live (worlddp.planning.prior)
     temperature: float = 0.5  # MPPI, on the standardised elite returns
     compile: bool = False  # torch.compile the CDiT step of the latent env
@@ -160,22 +161,27 @@ def make_planner(cfg: PlannerConfig, env: LatentEnv) -> SamplingPlanner:
 
 
 def make_seeds(cfg: PlannerConfig, action_encoder: ActionEncoder, play_chunks=None) -> KeypointSeeds | PlaySeeds | None:
-    """The particle filter's seeds (None for CEM / MPPI or ``seeds=none``). ``play_chunks(length, count)``
-    gives real play chunks (count, length, 5): T consecutive chunks of ``gap`` steps for ``play`` seeds
-    (one per candidate, so the first iteration ranks real sequences), the yaw and gripper columns of
-    ``keypoints`` seeds."""
+    """The particle filter's seeds (None for CEM / MPPI or ``seeds=none``). ``play_chunks(length, count,
+    starts=False)`` gives real play chunks (count, length, 5), and with ``starts`` the states (count, N, d)
+    they start from too: T consecutive chunks of ``gap`` steps for ``play`` and ``nearby`` seeds (one per
+    candidate, so the first iteration ranks real sequences), the yaw and gripper columns of ``keypoints``
+    seeds."""
     if cfg.name != "pf" or cfg.seeds == "none":
         return None
-    if cfg.seeds == "play":
+    if cfg.seeds in ("play", "nearby"):
         if play_chunks is None:
             raise ValueError(
-                "planner.seeds=play needs the play data's chunks: use seeds=keypoints or none without them"
+                f"planner.seeds={cfg.seeds} needs the play data's chunks: use seeds=keypoints or none without them"
             )
-        sequences = play_chunks(cfg.planning_horizon * cfg.gap, PLAY_SEQUENCES)
+        length, starts = cfg.planning_horizon * cfg.gap, None
+        if cfg.seeds == "nearby":
+            sequences, starts = play_chunks(length, PLAY_SEQUENCES, starts=True)
+        else:
+            sequences = play_chunks(length, PLAY_SEQUENCES)
         sequences = sequences.reshape(
             len(sequences), cfg.planning_horizon, cfg.gap, sequences.shape[-1]
         )  # (K, T, gap, 5)
-        return PlaySeeds(action_encoder, sequences, num_seeds=cfg.num_candidates)
+        return PlaySeeds(action_encoder, sequences, num_seeds=cfg.num_candidates, starts=starts)
     reference = None if play_chunks is None else play_chunks(cfg.gap, PLAY_SEQUENCES)
     return KeypointSeeds(
         action_encoder, num_seeds=cfg.top_k, horizon=cfg.planning_horizon, gap=cfg.gap, reference=reference

@@ -12,8 +12,10 @@ import torch
 import torch.nn as nn
 
 from worlddp.data.dataset import PlayData
+from worlddp.data.slots import open_slots
 from worlddp.envs import get_task
 from worlddp.modules.dynamics import ContactHead
+from worlddp.modules.oce import SLOTS
 from worlddp.modules.world_model import WorldModel
 from worlddp.planning.config import (
     PlannerConfig,
@@ -49,9 +51,20 @@ class TrainedWorldModel:
         if self.moves:
             check_time_scale(planner, **self.moves, where=f"the world model trained on {self.data}")
 
-    def play_chunks(self, length: int, count: int = PRIOR_CHUNKS) -> torch.Tensor:
-        """Real action chunks (count, length, 5) of its play data."""
-        return PlayData(self.data).action_chunks(count, length, seed=PRIOR_SEED)
+    def play_chunks(
+        self, length: int, count: int = PRIOR_CHUNKS, starts: bool = False
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """Real action chunks (count, length, 5) of its play data; with ``starts``, (chunks, the states
+        (count, N, d) of its state cache at each chunk's first frame)."""
+        data = PlayData(self.data)
+        chunks = data.action_chunks(count, length, seed=PRIOR_SEED)
+        if not starts:
+            return chunks
+        if self.slots is None:
+            raise ValueError(f"{self.data}: a LeWM run has no state cache to find nearby play seeds in; use seeds=play")
+        data.join(open_slots(self.data, self.slots))
+        first = data.chunk_rows(count, length, seed=PRIOR_SEED)[:, 0]
+        return chunks, data.gather(first)[SLOTS].float()
 
     def latent_prior(self, gap: int) -> LatentPrior:
         """Where its action encoder's latents of real play chunks of ``gap`` steps live (made once per gap)."""
@@ -79,7 +92,7 @@ class TrainedWorldModel:
 
     def seeds(self, planner: PlannerConfig) -> KeypointSeeds | PlaySeeds | None:
         """The particle filter's seeds, from its own play data."""
-        return make_seeds(planner, self.model.encoder, lambda length, count: self.play_chunks(length, count))
+        return make_seeds(planner, self.model.encoder, self.play_chunks)
 
 
 PRIOR_SEED = 0  # the play chunks a prior is made from

@@ -2,7 +2,8 @@
 
 ``PlaySeeds`` (the default): sequences of T consecutive real play chunks of ``gap`` steps, drawn from the
 play data and encoded by the action encoder, so the first iteration ranks plans made of real oracle
-motion, which the diffusion policy (trained to imitate that oracle) can follow.
+motion, which the diffusion policy (trained to imitate that oracle) can follow; at random (``play``), or
+those that started nearest the current state (``nearby``).
 
 ``KeypointSeeds`` (paper Section 3.3): straight end-effector paths to keypoints that cover the
 workspace, with yaw and gripper commands, encoded into latent action sequences.
@@ -65,8 +66,9 @@ class KeypointSeeds(nn.Module):
             "reference", None if reference is None else reference[..., 3:].clone()
         )  # (K, gap, 2): yaw, gripper
 
-    def raw_chunks(self, ee_pos: torch.Tensor) -> torch.Tensor:
-        """The raw action chunks (*B, M, T, gap, 5) of the seed paths."""
+    def raw_chunks(self, ee_pos: torch.Tensor, states: torch.Tensor | None = None) -> torch.Tensor:
+        """The raw action chunks (*B, M, T, gap, 5) of the seed paths (``states`` is not read: the keypoints
+        depend on the end effector only; one call for every kind of seeds)."""
         batch, m, t = ee_pos.shape[:-1], self.num_seeds, self.horizon
         keypoints = latin_hypercube(m, self.low, self.high, batch)  # (*B, M, 3)
         leg = (keypoints - ee_pos.unsqueeze(-2)) / t  # (*B, M, 3): every leg of a path is the same
@@ -82,7 +84,7 @@ class KeypointSeeds(nn.Module):
         )
         return torch.cat([move, yaw, grip], dim=-1)
 
-    def forward(self, ee_pos: torch.Tensor) -> torch.Tensor:
+    def forward(self, ee_pos: torch.Tensor, states: torch.Tensor | None = None) -> torch.Tensor:
         chunks = self.raw_chunks(ee_pos)
         flat = chunks.reshape(-1, self.gap, chunks.shape[-1])  # (B*M*T, gap, 5)
         lengths = torch.full((flat.shape[0],), self.gap, dtype=torch.long, device=flat.device)
@@ -92,17 +94,33 @@ class KeypointSeeds(nn.Module):
 
 
 class PlaySeeds(nn.Module):
-    """``forward(ee_pos (*B, 3)) -> (*B, num_seeds, T, latent_dim)``: ``num_seeds`` sequences drawn at random
-    from a library of real play sequences (K, T, gap, 5) and their latents; ``raw_chunks`` gives the
-    raw actions of the same draw (the planners over raw chunks)."""
+    """``forward(ee_pos (*B, 3), states (*B, N, d) = None) -> (*B, num_seeds, T, latent_dim)``: ``num_seeds``
+    sequences from a library of real play sequences (K, T, gap, 5) and their latents; ``raw_chunks`` gives
+    the raw actions of the same draw (the planners over raw chunks).
 
-    def __init__(self, action_encoder: ActionEncoder, sequences: torch.Tensor, num_seeds: int):
+    Drawn at random, or, given ``starts`` (K, N, d), the states the sequences started from (``seeds=nearby``),
+    the ``num_seeds`` sequences that started nearest the current ``states`` (squared distance over every
+    token): motion that play made from a situation like this one, which the world model has seen.
+    """
+
+    def __init__(
+        self,
+        action_encoder: ActionEncoder,
+        sequences: torch.Tensor,
+        num_seeds: int,
+        starts: torch.Tensor | None = None,
+    ):
         super().__init__()
         k, t, gap, _ = sequences.shape
         if gap > action_encoder.cfg.max_len:
             raise ValueError(
                 f"gap={gap} env steps per latent action exceeds the action encoder's "
                 f"max_len={action_encoder.cfg.max_len}"
+            )
+        if starts is not None and (len(starts) != k or num_seeds > k):
+            raise ValueError(
+                f"nearby play seeds: {len(starts)} start states for {k} sequences, {num_seeds} seeds drawn; "
+                "give one start per sequence and at most as many seeds as sequences"
             )
         self.num_seeds, self.horizon, self.gap = num_seeds, t, gap
         flat = sequences.reshape(k * t, gap, sequences.shape[-1])  # (K T, gap, 5)
@@ -111,13 +129,21 @@ class PlaySeeds(nn.Module):
             latents = action_encoder(flat, lengths).reshape(k, t, -1)
         self.register_buffer("sequences", sequences.clone())
         self.register_buffer("latents", latents)
+        self.register_buffer("starts", None if starts is None else starts.float().clone())
 
-    def _draw(self, batch: tuple[int, ...], device) -> torch.Tensor:
-        return torch.randint(len(self.latents), (*batch, self.num_seeds), device=device)
+    def _draw(self, ee_pos: torch.Tensor, states: torch.Tensor | None) -> torch.Tensor:
+        batch = ee_pos.shape[:-1]
+        if self.starts is None:
+            return torch.randint(len(self.latents), (*batch, self.num_seeds), device=ee_pos.device)
+        if states is None:
+            raise ValueError("nearby play seeds are drawn near the current states: call seeds(ee_pos, states)")
+        current = states.reshape(-1, 1, *self.starts.shape[1:])  # (B, 1, N, d)
+        distance = (self.starts - current).pow(2).flatten(2).sum(-1)  # (B, K)
+        return distance.topk(self.num_seeds, largest=False).indices.reshape(*batch, self.num_seeds)
 
-    def raw_chunks(self, ee_pos: torch.Tensor) -> torch.Tensor:
+    def raw_chunks(self, ee_pos: torch.Tensor, states: torch.Tensor | None = None) -> torch.Tensor:
         """The raw action chunks (*B, M, T, gap, 5) of a draw."""
-        return self.sequences[self._draw(ee_pos.shape[:-1], ee_pos.device)]
+        return self.sequences[self._draw(ee_pos, states)]
 
-    def forward(self, ee_pos: torch.Tensor) -> torch.Tensor:
-        return self.latents[self._draw(ee_pos.shape[:-1], ee_pos.device)]
+    def forward(self, ee_pos: torch.Tensor, states: torch.Tensor | None = None) -> torch.Tensor:
+        return self.latents[self._draw(ee_pos, states)]

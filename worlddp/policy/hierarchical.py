@@ -179,7 +179,7 @@ class PlannedSubgoals(nn.Module):
             ref = ref * ~placed_objects(slots, goal, start_distance)  # a placed reference object: no contact wanted
         start = planning_start(slots[:, None], goal, mask, ref)
         if self.seeds is not None:
-            start.set(INIT_MEANS, self.seeds(ee_pos))
+            start.set(INIT_MEANS, self.seeds(ee_pos, slots))
         return self.planner(start)[SUBGOALS], mask, stage
 
 

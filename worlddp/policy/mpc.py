@@ -104,7 +104,7 @@ class RecedingChunkMPC(TensorDictModuleBase):
         mask, ref = select_targets(slots, goal[None], self.target, self.num_objects)
         start = planning_start(slots[:, None], goal[None], mask, ref)
         if self.seeds is not None:
-            raw = self.seeds.raw_chunks(ee_pos[None])[:, :, :horizon]  # (1, M, horizon, chunk, 5)
+            raw = self.seeds.raw_chunks(ee_pos[None], slots)[:, :, :horizon]  # (1, M, horizon, chunk, 5)
             start.set(INIT_MEANS, raw.flatten(-2))
         self.planner.planning_horizon = horizon
         try:
