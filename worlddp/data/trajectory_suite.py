@@ -18,9 +18,14 @@ scene-composite); an episode's budget is twice its suite's offset (``worlddp.eva
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import numpy as np
+import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import step_mdp
 
+from worlddp.data.keys import ACTION
 from worlddp.data.play_env import PlayEnv
 from worlddp.data.play_policy import OraclePlayPolicy
 from worlddp.envs.episodes import DRAWER_BUTTON, WINDOW_BUTTON, Episode
@@ -61,15 +66,18 @@ def pair_category(spec: TaskSpec, start: ObjectState, goal: ObjectState) -> tupl
     return True, None
 
 
-def _play_states(env: PlayEnv, policy: OraclePlayPolicy) -> tuple[list[SimState], list[ObjectState]]:
-    """Every state of the env's next play episode (episode_len + 1 of them, the first at reset)."""
+def _play_states(env: PlayEnv, policy: OraclePlayPolicy) -> tuple[list[SimState], list[ObjectState], torch.Tensor]:
+    """Every state of the env's next play episode (episode_len + 1 of them, the first at reset) and the
+    actions (episode_len, 5) between them."""
     td: TensorDictBase = env.reset()
-    states, objects = [env.sim.get_state()], [env.sim.object_state()]
+    states, objects, actions = [env.sim.get_state()], [env.sim.object_state()], []
     for _ in range(env.episode_len):
-        td = step_mdp(env.step(policy(td)), exclude_action=False)
+        td = policy(td)
+        actions.append(td[ACTION].clone())
+        td = step_mdp(env.step(td), exclude_action=False)
         states.append(env.sim.get_state())
         objects.append(env.sim.object_state())
-    return states, objects
+    return states, objects, torch.stack(actions)
 
 
 def trajectory_suite(
@@ -96,7 +104,7 @@ def trajectory_suite(
         for play_episode in range(tries):
             if len(episodes) == num_episodes:
                 break
-            states, objects = _play_states(env, policy)
+            states, objects, _ = _play_states(env, policy)
             valid = [(t, pair_category(spec, objects[t], objects[t + offset])) for t in range(len(states) - offset)]
             valid = [(t, category) for t, (ok, category) in valid if ok]
             if not valid:
@@ -119,6 +127,39 @@ def trajectory_suite(
         "episodes": used,
     }
     return EpisodeSuite(task=spec.name, seed=seed, episodes=episodes, provenance=provenance)
+
+
+def replay_play_frames(suite: EpisodeSuite, steps: Sequence[int]) -> list[tuple[list[SimState], torch.Tensor]]:
+    """For each episode of a trajectory suite, re-simulated from its provenance: the states of its held-out
+    play episode ``steps`` env steps after the start frame (0: the start; the suite's offset: the goal) and
+    the oracle's actions (max(steps), 5) from the start frame on."""
+    provenance = suite.provenance or {}
+    if provenance.get("kind") != "trajectory":
+        raise ManifestError(
+            f"only a trajectory suite's episodes come from play episodes that can be replayed; this one is "
+            f"{suite.kind!r}: make one with recipes/make_suite.py suite=trajectory"
+        )
+    offset, used = int(provenance["offset"]), provenance["episodes"][: len(suite)]
+    steps = [int(s) for s in steps]
+    if not steps or min(steps) < 0 or max(steps) > offset:
+        raise ValueError(f"steps={steps} must lie in 0..{offset} (the suite's offset)")
+    spec = get_task(suite.task)
+    env = PlayEnv(spec.name, [u["play_episode"] for u in used], episode_len=2 * offset, seed=provenance["play_seed"])
+    policy = OraclePlayPolicy(spec.name, provenance["play_seed"], provenance["oracle"], provenance["noise"])
+    frames = []
+    try:
+        for index, (episode, u) in enumerate(zip(suite.episodes, used)):
+            states, _, actions = _play_states(env, policy)
+            t = u["start_step"]
+            if not np.allclose(states[t].qpos, episode.start.qpos, atol=1e-5):
+                raise RuntimeError(
+                    f"episode {index}: re-simulating play episode {u['play_episode']} does not reproduce the suite's "
+                    "start frame (the suite was made by other code or on another MuJoCo): make the suite again"
+                )
+            frames.append(([states[t + s] for s in steps], actions[t : t + max(steps)]))
+    finally:
+        env.close()
+    return frames
 
 
 def check_held_out(suite: EpisodeSuite, collection: dict, dataset: str) -> None:

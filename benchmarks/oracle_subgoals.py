@@ -1,0 +1,212 @@
+"""Where a WorldDP episode fails, by giving its diffusion policy better subgoals than a planner can: on a
+trajectory suite of the entity-state track, the DP tracks, ``every`` env steps at a time, subgoals made
+from the held-out play episode the suite's goal comes from (re-simulated from its provenance), then the
+goal itself until the budget ends.
+
+    python benchmarks/oracle_subgoals.py --policy RUN/policy --dynamics RUN/dynamics --suite SUITE.json \
+        --out DIR [--episodes 50] [--every 33] [--workers 2] [--no-grasp-correction]
+
+Two kinds of subgoals, each one evaluation written as DIR/KIND/metrics.json (as recipes/evaluate.py writes
+it, so ``benchmarks/compare_runs.py`` sets it beside a planner's run episode by episode):
+
+* ``real``: the play episode's own frames ``every``, 2 ``every``, ... steps after the start. Success here
+  bounds what any planner can give this DP: failures are the DP's (or the grasp correction's).
+* ``imagined``: the world model's imagination of the same frames, one move per ``every`` steps over the
+  oracle's own actions from the start tokens (what the planner would hand over had it found those actions).
+  Its drop from ``real`` is the world model's; WorldDP's drop from it is the search's.
+
+The grasp correction is on, as in WorldDP's evaluation (``--no-grasp-correction``: off, as DP40's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from timing import print_table
+
+import worlddp  # noqa: F401  (before torchrl.envs, which imports mujoco: sets MUJOCO_GL for the renders)
+
+# isort: split
+from torchrl.data import Unbounded
+from torchrl.envs import Compose, TensorDictPrimer
+
+from worlddp.data.trajectory_suite import replay_play_frames
+from worlddp.envs import get_task, keys
+from worlddp.envs.entities import EntityLayout, simulator_features
+from worlddp.envs.suites import load_suite
+from worlddp.eval.harness import Method, evaluate_method
+from worlddp.eval.methods import with_grasp_correction
+from worlddp.pipeline.dry_run import composed
+from worlddp.planning import INIT_MEANS, PLAN, PlannerConfig, make_planner, planning_start, select_targets
+from worlddp.policy import ChunkExecutor
+from worlddp.policy.grasp import GraspCorrection, GraspCorrectionConfig, graspable_entities
+from worlddp.policy.keys import STEP, SUBGOAL
+from worlddp.runs.loaders import load_trained_policy, load_world_model
+
+STEP_COUNT = "step_count"  # the env's StepCounter: steps taken in the episode
+
+
+class TableSubgoals(TensorDictModuleBase):
+    """Writes at ``SUBGOAL`` the subgoal of the current episode and step from ``table`` (E, K, N, d): entry
+    step // ``every``, the last one once they run out. A new subgoal starts a new DP chunk, as the
+    hierarchical policy's do (``STEP`` set to ``replan_every``, which makes the executor sample)."""
+
+    def __init__(self, table: torch.Tensor, every: int, replan_every: int):
+        super().__init__()
+        self.table, self.every, self.replan_every = table, int(every), int(replan_every)
+        self.in_keys, self.out_keys = [keys.EPISODE_INDEX, STEP_COUNT, STEP], [SUBGOAL, STEP]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        episode = tensordict.get(keys.EPISODE_INDEX).squeeze(-1)  # (*B,)
+        steps = tensordict.get(STEP_COUNT).squeeze(-1)  # (*B,)
+        entry = (steps // self.every).clamp(max=self.table.shape[1] - 1)
+        tensordict.set(SUBGOAL, self.table[episode, entry])
+        switch = (steps > 0) & (steps % self.every == 0) & (steps // self.every < self.table.shape[1])
+        step = tensordict.get(STEP)
+        tensordict.set(STEP, torch.where(switch[..., None], torch.full_like(step, self.replan_every), step))
+        return tensordict
+
+
+def oracle_frames(suite, trained, wm, every: int) -> dict[str, torch.Tensor]:
+    """Per suite episode: ``real`` and ``imagined`` subgoal tables (E, K, N, d), K - 1 subgoals ``every``
+    steps apart then the goal; the ``start`` tokens (E, N, d), end effector ``ee_pos`` (E, 3) and the
+    oracle's ``latents`` (E, K - 1, A), one latent action per subgoal."""
+    offset = int(suite.provenance["offset"])
+    marks = list(range(every, offset, every))  # env steps after the start: 33, 66, 99 for 100 and 33
+    frames = replay_play_frames(suite, [0, *marks, offset])
+    spec = get_task(suite.task)
+    sim = spec.make_simulator(image_size=64, look="fast")
+    layout = EntityLayout.of(spec, sim)
+
+    def tokens(state) -> torch.Tensor:
+        sim.set_state(state)
+        return trained.encoder(simulator_features(layout, sim)[None])[0]  # (N, d)
+
+    out = {"real": [], "imagined": [], "start": [], "ee_pos": [], "latents": []}
+    for states, actions in frames:
+        row = torch.stack([tokens(s) for s in states])  # (1 + K, N, d): start, subgoals, goal
+        sim.set_state(states[0])
+        chunks = actions[: len(marks) * every].reshape(len(marks), every, -1)  # (K - 1, every, 5)
+        with torch.no_grad():
+            latents = wm.model.encoder(chunks, torch.full((len(marks),), every))  # (K - 1, A)
+            gaps = torch.full((1, len(marks)), float(every))
+            moves = wm.model.dynamics.rollout(row[None, :1], latents[None], gaps)[0]  # (K - 1, N, d)
+        out["real"].append(row[1:])
+        out["imagined"].append(torch.cat([trained.encoder.project(moves), row[-1:]]))
+        out["start"].append(row[0])
+        out["ee_pos"].append(torch.as_tensor(sim.proprio()["ee_pos"], dtype=torch.float32))
+        out["latents"].append(latents)
+    # sim is left open: closing OGBench's env here ends this process's EGL context, which the evaluation's
+    # grasp-correction picture renders with afterwards
+    return {name: torch.stack(rows) for name, rows in out.items()}
+
+
+def plan_returns(frames: dict, suite, wm, planner_cfg: PlannerConfig) -> list[dict]:
+    """Per episode, from its start towards its goal under the planner's own cost: the return (minus the cost)
+    of the oracle's latent actions and of the plan the planner finds (its first plan of an episode)."""
+    planner, seeds = make_planner(planner_cfg, wm.latent_env(planner_cfg)), wm.seeds(planner_cfg)
+    num_objects = len(get_task(suite.task).objects)
+    rows = []
+    for index in range(len(suite)):
+        slots, goal = frames["start"][index][None], frames["real"][index, -1][None]  # (1, N, d) each
+        mask, reference = select_targets(slots, goal, "all", num_objects)
+        start = planning_start(slots[:, None], goal, mask, reference)
+        torch.manual_seed(index)
+        if seeds is not None:
+            start.set(INIT_MEANS, seeds(frames["ee_pos"][index][None], slots))
+        plan = planner(start.clone())[PLAN]  # (1, T, A)
+        oracle = planner.action_spec.project(frames["latents"][index][None])  # (1, T, A)
+        with torch.no_grad():
+            returns, _ = planner.evaluate(start, torch.stack([oracle, plan], dim=-3))  # (1, 2)
+        rows.append({"episode": index, "oracle_return": float(returns[0, 0]), "plan_return": float(returns[0, 1])})
+    return rows
+
+
+def oracle_method(task: str, trained, table: torch.Tensor, every: int, kind: str) -> Method:
+    executor = ChunkExecutor(trained.policy, trained.encoder, replan_every=10, goal_key=SUBGOAL)
+    policy = TensorDictSequential(TableSubgoals(table, every, executor.replan_every), executor)
+    primer = Compose(
+        executor.primer(), TensorDictPrimer({SUBGOAL: Unbounded(trained.encoder.slot_shape)}, default_value=0.0)
+    )
+    info = {"label": f"DP on {kind} play subgoals", "subgoals": kind, "steps_per_subgoal": every}
+    return Method("oracle-subgoals", task, policy, primer, None, None, info=info)
+
+
+def solved_of(metrics: dict, start: str) -> str:
+    """'k of n' episodes solved among those whose gripper starts touching an object (``contact``) or not."""
+    n = metrics[f"episodes_start_{start}"]
+    return f"{round((metrics[f'success_start_{start}'] or 0) * n)} of {n}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", required=True)
+    parser.add_argument("--dynamics", required=True)
+    parser.add_argument("--contact", default=None, help="the contact run of the planner's cost (none: no contact term)")
+    parser.add_argument("--suite", required=True)
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--every", type=int, default=33)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--no-grasp-correction", action="store_true")
+    parser.add_argument(
+        "--planner",
+        nargs="*",
+        default=["planner=pf", "planner.optim_steps=10", "planner.running_cost=true"],
+        help="recipes/evaluate.py overrides of the planner whose cost ranks the oracle's actions",
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    trained, wm = load_trained_policy(args.policy), load_world_model(args.dynamics, args.contact)
+    if trained.image_size is not None:
+        raise SystemExit(f"{args.policy} is a pixel run: this benchmark reads subgoals from simulator states")
+    suite = load_suite(args.suite, trained.task).head(args.episodes)
+    out = Path(args.out)
+    budget = 2 * int(suite.provenance["offset"])
+    frames = oracle_frames(suite, trained, wm, args.every)
+    rows, starts = [], {}
+    for kind in ("real", "imagined"):
+        method = oracle_method(suite.task, trained, frames[kind], args.every, kind)
+        if not args.no_grasp_correction:
+            correction = GraspCorrection(graspable_entities(suite.task), GraspCorrectionConfig())
+            method = with_grasp_correction(method, correction)
+        (out / kind).mkdir(parents=True, exist_ok=True)
+        metrics = evaluate_method(method, suite, budget, out / kind, workers=args.workers, videos=0)
+        (out / kind / "metrics.json").write_text(json.dumps(metrics, indent=1))
+        starts = {r["episode"]: "contact" if r["start_contact"] else "free" for r in metrics["per_episode"]}
+        rows.append(
+            [
+                kind,
+                f"{metrics['success']:.0%}",
+                solved_of(metrics, "contact"),
+                solved_of(metrics, "free"),
+                f"{metrics['wall_seconds']:.0f}",
+            ]
+        )
+    print(f"{suite.task}: DP {args.policy}, world model {args.dynamics}, {len(suite)} episodes of {args.suite}")
+    print_table(["subgoals", "success", "start in contact", "start free", "seconds"], rows)
+
+    cfg = composed("evaluate", [f"task={suite.task}", *args.planner])
+    planner_cfg = PlannerConfig.from_config(OmegaConf.to_container(cfg.planner, resolve=True))
+    if (planner_cfg.gap, planner_cfg.planning_horizon) != (args.every, frames["latents"].shape[1]):
+        print(f"planner gap {planner_cfg.gap} x T {planner_cfg.planning_horizon}: not the oracle's moves, no returns")
+        return
+    returns = plan_returns(frames, suite, wm, planner_cfg)
+    (out / "plan_returns.json").write_text(json.dumps(returns, indent=1))
+    table = []
+    for start in ("contact", "free"):
+        mine = [r for r in returns if starts[r["episode"]] == start]
+        better = sum(r["oracle_return"] > r["plan_return"] for r in mine)
+        table.append([start, f"{better} of {len(mine)}", f"{len(mine) - better} of {len(mine)}"])
+    print(f"first plan of each episode, {' '.join(args.planner)}: which of two plans the planner's cost ranks higher")
+    print_table(["start", "the oracle's actions (the search missed them)", "the planner's plan"], table)
+
+
+if __name__ == "__main__":
+    main()
