@@ -305,6 +305,28 @@ def test_nearby_play_seeds_are_the_sequences_that_started_nearest_the_current_st
     assert PlannerConfig(seeds="nearby").seeds == "nearby"
 
 
+def test_real_latents_make_every_plan_of_latents_that_real_chunks_produce():
+    from worlddp.planning.prior import LatentPrior
+
+    torch.manual_seed(0)
+    real = torch.randn(64, 4)  # the latents of 64 real chunks
+    prior = LatentPrior(real.mean(0), real.std(0), real.min(0).values, real.max(0).values, real)
+    env = LatentEnv(ToyDynamics(4, 4, lambda a: 0.5 * a), num_objects=1, latent_dim=4, action_prior=prior)
+
+    def made_of_real(plan: torch.Tensor) -> bool:  # (T, A)
+        return bool((plan[:, None] == real).all(-1).any(-1).all())
+
+    for planner in (
+        ParticleFilterPlanner(env, 3, 5, 64, 4, real_latents=True),
+        CEMPlanner(env, 3, 5, 64, 4, real_latents=True),
+    ):
+        assert made_of_real(planner(toy_start(GOAL))[PLAN]), type(planner).__name__
+    assert not made_of_real(ParticleFilterPlanner(env, 3, 5, 64, 4)(toy_start(GOAL))[PLAN])
+    assert make_planner(PlannerConfig(real_latents=True), env).real_latents
+    with pytest.raises(ValueError, match="no latent prior"):
+        ParticleFilterPlanner(linear_env(), 3, 1, 8, 2, real_latents=True)
+
+
 def test_planner_config_checks_and_seed_shape_errors():
     with pytest.raises(ValueError, match="not one of"):
         PlannerConfig(name="gd")

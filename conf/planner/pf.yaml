@@ -26,6 +26,8 @@ seeds: play          # play: the first iteration ranks Q real sequences of T pla
                      # started nearest the current state | keypoints: the paper's straight paths to workspace
                      # keypoints | none: start at the prior's mean
 prior: true          # search where the latents of real play chunks of gap steps live (sigma in units of their spread)
+real_latents: false  # not in the paper: replace each candidate latent by the nearest of the prior's real chunks, so
+                     # plans combine only motions play made (the box alone holds latents far from any of them)
 temperature: 0.5     # MPPI (unused by the PF)
 compile: false       # torch.compile the CDiT step (benchmarks/planning.py --compile)
 bf16: false          # bfloat16 autocast of the CDiT step (states and costs stay float32)

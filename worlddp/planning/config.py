@@ -48,6 +48,7 @@ class PlannerConfig:
     seeds: str = "play"  # PF: play (real play sequences) | nearby (those that started nearest the current state) |
     #                      keypoints (the paper's) | none (the prior's mean)
     prior: bool = True  # search where the latents of real play chunks live (worlddp.planning.prior)
+    real_latents: bool = False  # replace each candidate latent by the nearest real play chunk's (needs prior)
     temperature: float = 0.5  # MPPI, on the standardised elite returns
     compile: bool = False  # torch.compile the CDiT step of the latent env
     bf16: bool = False  # bfloat16 autocast of the CDiT step
@@ -152,6 +153,7 @@ def make_planner(cfg: PlannerConfig, env: LatentEnv) -> SamplingPlanner:
         optim_steps=cfg.optim_steps,
         num_candidates=cfg.num_candidates,
         top_k=cfg.top_k,
+        real_latents=cfg.real_latents,
     )
     if cfg.name == "pf":
         return ParticleFilterPlanner(env, sigma=cfg.sigma, keep_means=cfg.keep_means, anneal=cfg.anneal, **budget)

@@ -65,12 +65,20 @@ class SamplingPlanner(MPCPlannerBase):
         top_k: int,
         reward_key: NestedKey = ("next", "reward"),
         action_key: NestedKey = "action",
+        real_latents: bool = False,
     ):
+        """``real_latents``: every candidate's latents are replaced by the nearest latents of real play chunks
+        (the env's ``action_prior``), so the search only combines motions that play made."""
         if not 1 <= top_k <= num_candidates:
             raise ValueError(f"top_k={top_k} must be in 1..num_candidates={num_candidates}")
         if planning_horizon < 1 or optim_steps < 1:
             raise ValueError(f"planning_horizon={planning_horizon} and optim_steps={optim_steps} must be >= 1")
+        if real_latents and getattr(env, "action_prior", None) is None:
+            raise ValueError(
+                "real_latents: the env has no latent prior of real play chunks to snap to (planner.prior=true)"
+            )
         super().__init__(env=env, action_key=action_key)
+        self.real_latents = real_latents
         self.env_keys = list(self.in_keys)
         self.out_keys = [*self.out_keys, PLAN, SUBGOALS, PLAN_COST]
         self.planning_horizon, self.optim_steps = planning_horizon, optim_steps
@@ -98,6 +106,11 @@ class SamplingPlanner(MPCPlannerBase):
         if prior is None:
             return torch.zeros(shape, device=self.env.device), torch.ones(shape, device=self.env.device)
         return prior.mean.expand(shape).clone(), prior.std.expand(shape).clone()
+
+    def constrain(self, candidates: torch.Tensor) -> torch.Tensor:
+        """Candidates (..., A) projected onto the env's action spec (and snapped to real latents)."""
+        candidates = self.action_spec.project(candidates)
+        return self.env.action_prior.snap(candidates) if self.real_latents else candidates
 
     def search(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         """The optimisation; returns the outputs of ``_chosen`` (and any planner-specific extras)."""
@@ -203,7 +216,7 @@ class ParticleFilterPlanner(SamplingPlanner):
             if self.keep_means:
                 m = min(means.shape[-3], self.num_candidates)
                 candidates[..., :m, :, :] = means[..., :m, :, :]
-            candidates = self.action_spec.project(candidates)
+            candidates = self.constrain(candidates)
             returns, rollout = self.evaluate(tensordict, candidates)
             top = returns.topk(self.top_k, dim=-1).indices  # (*B, M), best first
             means = take(candidates, top)
@@ -228,9 +241,10 @@ class CEMPlanner(SamplingPlanner):
         mean, std = self.prior_moments(shape)
         for _ in range(self.optim_steps):
             candidates = mean + std * torch.randn(*shape[:-3], self.num_candidates, *shape[-2:], device=mean.device)
-            candidates = self.action_spec.project(candidates)
+            candidates = self.constrain(candidates)
             returns, _ = self.evaluate(tensordict, candidates)
             mean, std = self.refit(returns, candidates, returns.topk(self.top_k, dim=-1).indices)
+        mean = self.constrain(mean)  # a mean of real latents is not one (inside the box, projecting changes nothing)
         returns, rollout = self.evaluate(tensordict, mean)
         return self._chosen(returns, mean, rollout)
 

@@ -5,7 +5,9 @@ off the set of latents that real action chunks produce, and its subgoals then ha
 them. ``LatentPrior`` holds the latents of real play chunks of ``gap`` steps: their per-dimension mean
 and spread (the PF's sigma and CEM's initial std are in units of that spread), the box between their
 ``QUANTILE`` and ``1 - QUANTILE`` quantiles (the latent env's action spec, onto which every candidate is
-projected), and the latents themselves, to say how far a plan lies from any real chunk.
+projected), and the latents themselves, to say how far a plan lies from any real chunk (and, with
+``planner.real_latents``, to replace each candidate latent by the nearest real one: the box alone still
+holds latents far from any real chunk, where the world model has never been trained).
 """
 
 from __future__ import annotations
@@ -42,11 +44,20 @@ class LatentPrior:
     def to(self, device) -> LatentPrior:
         return LatentPrior(*(t.to(device) for t in (self.mean, self.std, self.low, self.high, self.latents)))
 
-    def nearest_distance(self, latents: torch.Tensor) -> torch.Tensor:
-        """(..., A) -> (...): distance to the nearest real latent, per dimension in units of ``std``."""
+    def nearest(self, latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(..., A) -> (distance (...), index (...)) of the nearest real latent, per dimension in units of ``std``."""
         flat = (latents.reshape(-1, latents.shape[-1]) - self.mean) / self.std
         real = (self.latents - self.mean) / self.std
-        return torch.cdist(flat, real).min(-1).values.reshape(latents.shape[:-1])
+        distance, index = torch.cdist(flat, real).min(-1)
+        return distance.reshape(latents.shape[:-1]), index.reshape(latents.shape[:-1])
+
+    def nearest_distance(self, latents: torch.Tensor) -> torch.Tensor:
+        """(..., A) -> (...): distance to the nearest real latent, per dimension in units of ``std``."""
+        return self.nearest(latents)[0]
+
+    def snap(self, latents: torch.Tensor) -> torch.Tensor:
+        """(..., A) -> (..., A): each latent replaced by the nearest real one (``planner.real_latents``)."""
+        return self.latents[self.nearest(latents)[1]]
 
     def typical_distance(self) -> float:
         """The median distance of a real latent to its nearest other distinct real latent (the scale of the
