@@ -4,24 +4,33 @@ from the held-out play episode the suite's goal comes from (re-simulated from it
 goal itself until the budget ends.
 
     python benchmarks/oracle_subgoals.py --policy RUN/policy --dynamics RUN/dynamics --suite SUITE.json \
-        --out DIR [--episodes 50] [--every 33] [--workers 2] [--no-grasp-correction]
+        --out DIR [--contact RUN/contact] [--episodes 50] [--every 33] [--workers 2] [--no-grasp-correction] \
+        [--planner planner=pf planner.optim_steps=10 planner.running_cost=true [planner.real_latents=true]]
 
 Two kinds of subgoals, each one evaluation written as DIR/KIND/metrics.json (as recipes/evaluate.py writes
 it, so ``benchmarks/compare_runs.py`` sets it beside a planner's run episode by episode):
 
-* ``real``: the play episode's own frames ``every``, 2 ``every``, ... steps after the start. Success here
-  bounds what any planner can give this DP: failures are the DP's (or the grasp correction's).
+* ``real``: the play episode's own frames ``every``, 2 ``every``, ... steps after the start: what this DP
+  does with subgoals that real motion reaches (its failures are the DP's, or the grasp correction's).
 * ``imagined``: the world model's imagination of the same frames, one move per ``every`` steps over the
   oracle's own actions from the start tokens (what the planner would hand over had it found those actions).
-  Its drop from ``real`` is the world model's; WorldDP's drop from it is the search's.
+  Its drop from ``real`` is the world model's; WorldDP's drop from it comes from the plans the search
+  picks instead.
 
 The grasp correction is on, as in WorldDP's evaluation (``--no-grasp-correction``: off, as DP40's).
+
+Then, for each episode's start, the planner (``--planner``: recipes/evaluate.py overrides) makes its first
+plan, and the oracle's latent actions and that plan are ranked under the planner's own cost, with how far
+each plan's latents lie from real play chunks' (DIR/plan_returns.json). With ``planner.real_latents=true``
+the plan is made of real chunks, so it is also played open loop in the simulator: how far the cube moves
+in its first move and how far from its goal it ends, imagined against real.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 from pathlib import Path
 
 import torch
@@ -42,14 +51,16 @@ from worlddp.envs.entities import EntityLayout, simulator_features
 from worlddp.envs.suites import load_suite
 from worlddp.eval.harness import Method, evaluate_method
 from worlddp.eval.methods import with_grasp_correction
+from worlddp.eval.planning import plan_latent_distance
 from worlddp.pipeline.dry_run import composed
-from worlddp.planning import INIT_MEANS, PLAN, PlannerConfig, make_planner, planning_start, select_targets
+from worlddp.planning import INIT_MEANS, PLAN, SUBGOALS, PlannerConfig, make_planner, planning_start, select_targets
 from worlddp.policy import ChunkExecutor
 from worlddp.policy.grasp import GraspCorrection, GraspCorrectionConfig, graspable_entities
 from worlddp.policy.keys import STEP, SUBGOAL
 from worlddp.runs.loaders import load_trained_policy, load_world_model
 
 STEP_COUNT = "step_count"  # the env's StepCounter: steps taken in the episode
+CARRIED, STILL = 0.05, 0.01  # m: a cube moved more than CARRIED was carried; less than STILL, it stayed
 
 
 class TableSubgoals(TensorDictModuleBase):
@@ -76,7 +87,8 @@ class TableSubgoals(TensorDictModuleBase):
 def oracle_frames(suite, trained, wm, every: int) -> dict[str, torch.Tensor]:
     """Per suite episode: ``real`` and ``imagined`` subgoal tables (E, K, N, d), K - 1 subgoals ``every``
     steps apart then the goal; the ``start`` tokens (E, N, d), end effector ``ee_pos`` (E, 3) and the
-    oracle's ``latents`` (E, K - 1, A), one latent action per subgoal."""
+    oracle's ``latents`` (E, K - 1, A), one latent action per subgoal; the ``start_states`` and ``replay``
+    (``replay_chunks`` on this task's simulator)."""
     offset = int(suite.provenance["offset"])
     marks = list(range(every, offset, every))  # env steps after the start: 33, 66, 99 for 100 and 33
     frames = replay_play_frames(suite, [0, *marks, offset])
@@ -89,6 +101,7 @@ def oracle_frames(suite, trained, wm, every: int) -> dict[str, torch.Tensor]:
         return trained.encoder(simulator_features(layout, sim)[None])[0]  # (N, d)
 
     out = {"real": [], "imagined": [], "start": [], "ee_pos": [], "latents": []}
+    start_states = [states[0] for states, _ in frames]
     for states, actions in frames:
         row = torch.stack([tokens(s) for s in states])  # (1 + K, N, d): start, subgoals, goal
         sim.set_state(states[0])
@@ -104,13 +117,37 @@ def oracle_frames(suite, trained, wm, every: int) -> dict[str, torch.Tensor]:
         out["latents"].append(latents)
     # sim is left open: closing OGBench's env here ends this process's EGL context, which the evaluation's
     # grasp-correction picture renders with afterwards
-    return {name: torch.stack(rows) for name, rows in out.items()}
+    return {name: torch.stack(rows) for name, rows in out.items()} | {
+        "start_states": start_states,
+        "replay": lambda state, chunks: replay_chunks(sim, layout, state, chunks),
+    }
 
 
-def plan_returns(frames: dict, suite, wm, planner_cfg: PlannerConfig) -> list[dict]:
+def replay_chunks(sim, layout, state, chunks: torch.Tensor) -> torch.Tensor:
+    """The entity features (T, E, 9) after each of ``chunks`` (T, gap, 5) played open loop from ``state``."""
+    sim.set_state(state)
+    after = []
+    for chunk in chunks:
+        for action in chunk.numpy():
+            sim.step(action)
+        after.append(simulator_features(layout, sim))
+    return torch.stack(after)
+
+
+def plan_returns(frames: dict, suite, wm, encoder, planner_cfg: PlannerConfig) -> list[dict]:
     """Per episode, from its start towards its goal under the planner's own cost: the return (minus the cost)
-    of the oracle's latent actions and of the plan the planner finds (its first plan of an episode)."""
+    of the oracle's latent actions and of the plan the planner finds (its first plan of an episode), and how
+    far each lies from the latents of real play chunks (``plan_latent_distance_ratio``: about 1 inside them).
+    With ``real_latents`` the plan is made of real chunks: they are played open loop in the simulator, and
+    ``cube_outcomes`` compares what happens with what the world model imagined."""
     planner, seeds = make_planner(planner_cfg, wm.latent_env(planner_cfg)), wm.seeds(planner_cfg)
+    prior = wm.latent_prior(planner_cfg.gap)
+    library = wm.play_chunks(planner_cfg.gap)  # (K, gap, 5): the chunks whose latents the prior holds
+    cubes = graspable_entities(suite.task)
+
+    def world(tokens: torch.Tensor) -> torch.Tensor:  # normalised tokens (..., N, d) -> entity features
+        return tokens * encoder.scale + encoder.mean
+
     num_objects = len(get_task(suite.task).objects)
     rows = []
     for index in range(len(suite)):
@@ -120,12 +157,40 @@ def plan_returns(frames: dict, suite, wm, planner_cfg: PlannerConfig) -> list[di
         torch.manual_seed(index)
         if seeds is not None:
             start.set(INIT_MEANS, seeds(frames["ee_pos"][index][None], slots))
-        plan = planner(start.clone())[PLAN]  # (1, T, A)
+        out = planner(start.clone())
+        plan = out[PLAN]  # (1, T, A)
         oracle = planner.action_spec.project(frames["latents"][index][None])  # (1, T, A)
         with torch.no_grad():
             returns, _ = planner.evaluate(start, torch.stack([oracle, plan], dim=-3))  # (1, 2)
-        rows.append({"episode": index, "oracle_return": float(returns[0, 0]), "plan_return": float(returns[0, 1])})
+        row = {
+            "episode": index,
+            "oracle_return": float(returns[0, 0]),
+            "plan_return": float(returns[0, 1]),
+            "oracle_latent_distance": plan_latent_distance(oracle, prior)["plan_latent_distance_ratio"],
+            "plan_latent_distance": plan_latent_distance(plan, prior)["plan_latent_distance_ratio"],
+        }
+        if planner_cfg.real_latents:  # the plan is real chunks: play them and compare with what was imagined
+            chunks = library[prior.nearest(plan[0])[1]]  # (T, gap, 5)
+            real = frames["replay"](frames["start_states"][index], chunks)  # (T, E, 9)
+            imagined = world(out[SUBGOALS][0])  # (T, N, d) in world units
+            row |= cube_outcomes(world(slots[0]), imagined, real, world(goal[0]), cubes)
+        rows.append(row)
     return rows
+
+
+def cube_outcomes(start, imagined, real, goal, cubes: list[int]) -> dict:
+    """How far the cubes move in a plan's first move and end from their goal (m, the farthest cube), imagined
+    (T, N, 9) and played (T, N, 9), from start and goal features (N, 9)."""
+
+    def farthest(a, b):  # (N, 9) twice -> the largest cube distance
+        return float((a[cubes, :3] - b[cubes, :3]).norm(dim=-1).max())
+
+    return {
+        "first_move_imagined": farthest(imagined[0], start),
+        "first_move_real": farthest(real[0], start),
+        "goal_distance_imagined": farthest(imagined[-1], goal),
+        "goal_distance_real": farthest(real[-1], goal),
+    }
 
 
 def oracle_method(task: str, trained, table: torch.Tensor, every: int, kind: str) -> Method:
@@ -197,15 +262,57 @@ def main() -> None:
     if (planner_cfg.gap, planner_cfg.planning_horizon) != (args.every, frames["latents"].shape[1]):
         print(f"planner gap {planner_cfg.gap} x T {planner_cfg.planning_horizon}: not the oracle's moves, no returns")
         return
-    returns = plan_returns(frames, suite, wm, planner_cfg)
+    returns = plan_returns(frames, suite, wm, trained.encoder, planner_cfg)
     (out / "plan_returns.json").write_text(json.dumps(returns, indent=1))
     table = []
     for start in ("contact", "free"):
         mine = [r for r in returns if starts[r["episode"]] == start]
         better = sum(r["oracle_return"] > r["plan_return"] for r in mine)
-        table.append([start, f"{better} of {len(mine)}", f"{len(mine) - better} of {len(mine)}"])
+        median = {key: statistics.median(r[key] for r in mine) for key in mine[0] if key != "episode"}
+        table.append(
+            [
+                start,
+                f"{better} of {len(mine)}",
+                f"{len(mine) - better} of {len(mine)}",
+                f"{-median['oracle_return']:.3f} / {-median['plan_return']:.3f}",
+                f"{median['oracle_latent_distance']:.2f} / {median['plan_latent_distance']:.2f}",
+            ]
+        )
+    if planner_cfg.real_latents:
+        outcome = []
+        for start in ("contact", "free"):
+            mine = [r for r in returns if starts[r["episode"]] == start]
+            median = {key: statistics.median(r[key] for r in mine) for key in mine[0] if key != "episode"}
+            phantom = sum(r["first_move_imagined"] > CARRIED and r["first_move_real"] < STILL for r in mine)
+            outcome.append(
+                [
+                    start,
+                    f"{100 * median['first_move_imagined']:.1f} / {100 * median['first_move_real']:.1f}",
+                    f"{phantom} of {len(mine)}",
+                    f"{100 * median['goal_distance_imagined']:.1f} / {100 * median['goal_distance_real']:.1f}",
+                ]
+            )
+        print("the planner's first plan played open loop (its latents are real chunks'): imagined / real")
+        print_table(
+            [
+                "start",
+                "cube move in the first move (cm, median)",
+                f"imagined > {100 * CARRIED:.0f} cm, real < {100 * STILL:.0f} cm",
+                "cube distance to goal after the plan (cm, median)",
+            ],
+            outcome,
+        )
     print(f"first plan of each episode, {' '.join(args.planner)}: which of two plans the planner's cost ranks higher")
-    print_table(["start", "the oracle's actions (the search missed them)", "the planner's plan"], table)
+    print_table(
+        [
+            "start",
+            "the oracle's actions (the search missed them)",
+            "the planner's plan",
+            "median cost, oracle / plan",
+            "median latent distance to real chunks (x typical), oracle / plan",
+        ],
+        table,
+    )
 
 
 if __name__ == "__main__":
