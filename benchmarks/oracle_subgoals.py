@@ -45,6 +45,7 @@ import worlddp  # noqa: F401  (before torchrl.envs, which imports mujoco: sets M
 from torchrl.data import Unbounded
 from torchrl.envs import Compose, TensorDictPrimer
 
+from worlddp.data.dataset import PlayData
 from worlddp.data.trajectory_suite import replay_play_frames
 from worlddp.envs import get_task, keys
 from worlddp.envs.entities import EntityLayout, simulator_features
@@ -54,6 +55,7 @@ from worlddp.eval.methods import with_grasp_correction
 from worlddp.eval.planning import plan_latent_distance
 from worlddp.pipeline.dry_run import composed
 from worlddp.planning import INIT_MEANS, PLAN, SUBGOALS, PlannerConfig, make_planner, planning_start, select_targets
+from worlddp.planning.models import PRIOR_SEED
 from worlddp.policy import ChunkExecutor
 from worlddp.policy.grasp import GraspCorrection, GraspCorrectionConfig, graspable_entities
 from worlddp.policy.keys import STEP, SUBGOAL
@@ -143,6 +145,8 @@ def plan_returns(frames: dict, suite, wm, encoder, planner_cfg: PlannerConfig) -
     planner, seeds = make_planner(planner_cfg, wm.latent_env(planner_cfg)), wm.seeds(planner_cfg)
     prior = wm.latent_prior(planner_cfg.gap)
     library = wm.play_chunks(planner_cfg.gap)  # (K, gap, 5): the chunks whose latents the prior holds
+    play = PlayData(wm.data)
+    library_rows = play.chunk_rows(len(library), planner_cfg.gap, seed=PRIOR_SEED)  # (K, gap): where play made them
     cubes = graspable_entities(suite.task)
 
     def world(tokens: torch.Tensor) -> torch.Tensor:  # normalised tokens (..., N, d) -> entity features
@@ -170,10 +174,14 @@ def plan_returns(frames: dict, suite, wm, encoder, planner_cfg: PlannerConfig) -
             "plan_latent_distance": plan_latent_distance(plan, prior)["plan_latent_distance_ratio"],
         }
         if planner_cfg.real_latents:  # the plan is real chunks: play them and compare with what was imagined
-            chunks = library[prior.nearest(plan[0])[1]]  # (T, gap, 5)
-            real = frames["replay"](frames["start_states"][index], chunks)  # (T, E, 9)
+            chosen = prior.nearest(plan[0])[1]  # (T,) library indices
+            real = frames["replay"](frames["start_states"][index], library[chosen])  # (T, E, 9)
             imagined = world(out[SUBGOALS][0])  # (T, N, d) in world units
             row |= cube_outcomes(world(slots[0]), imagined, real, world(goal[0]), cubes)
+            made = play.gather(library_rows[chosen[0]][[0, -1]])  # the first chunk's first and last frames in play
+            row["first_chunk_touching_in_play"] = bool(made[keys.CONTACT][0].any())
+            moved = made[keys.CUBE_POS][1] - made[keys.CUBE_POS][0]  # (cubes, 3)
+            row["first_chunk_cube_move_in_play"] = float(moved.norm(dim=-1).max())
         rows.append(row)
     return rows
 
@@ -283,12 +291,14 @@ def main() -> None:
         for start in ("contact", "free"):
             mine = [r for r in returns if starts[r["episode"]] == start]
             median = {key: statistics.median(r[key] for r in mine) for key in mine[0] if key != "episode"}
-            phantom = sum(r["first_move_imagined"] > CARRIED and r["first_move_real"] < STILL for r in mine)
+            phantom = [r for r in mine if r["first_move_imagined"] > CARRIED and r["first_move_real"] < STILL]
+            touching = sum(r["first_chunk_touching_in_play"] for r in phantom)
             outcome.append(
                 [
                     start,
                     f"{100 * median['first_move_imagined']:.1f} / {100 * median['first_move_real']:.1f}",
-                    f"{phantom} of {len(mine)}",
+                    f"{len(phantom)} of {len(mine)}",
+                    f"{touching} of {len(phantom)}",
                     f"{100 * median['goal_distance_imagined']:.1f} / {100 * median['goal_distance_real']:.1f}",
                 ]
             )
@@ -298,6 +308,7 @@ def main() -> None:
                 "start",
                 "cube move in the first move (cm, median)",
                 f"imagined > {100 * CARRIED:.0f} cm, real < {100 * STILL:.0f} cm",
+                "of those, chunks play made touching a cube",
                 "cube distance to goal after the plan (cm, median)",
             ],
             outcome,
