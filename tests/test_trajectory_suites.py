@@ -57,15 +57,15 @@ def test_cube_single_trajectory_suite_is_held_out_unsolved_and_saved_with_its_pr
 
 
 def test_a_saved_trajectory_suite_replays_its_play_episodes_from_start_to_goal(tmp_path):
-    suite = load_suite(trajectory_suite("cube-single", 2, offset=12).save(tmp_path / "suite.json"))
-    frames = replay_play_frames(suite, [0, 5, 12])
+    suite = load_suite(trajectory_suite("cube-single", 2, offset=20).save(tmp_path / "suite.json"))
+    frames = replay_play_frames(suite, [0, 5, 20])
     assert len(frames) == 2
     for episode, (states, actions) in zip(suite.episodes, frames):
         assert np.allclose(states[0].qpos, episode.start.qpos) and np.allclose(states[-1].qpos, episode.goal.qpos)
-        assert tuple(actions.shape) == (12, 5) and actions.abs().max() <= 1
+        assert tuple(actions.shape) == (20, 5) and actions.abs().max() <= 1
     assert not np.allclose(frames[0][0][1].qpos, frames[0][0][0].qpos), "the middle frame is 5 steps on"
-    with pytest.raises(ValueError, match=r"must lie in 0\.\.12"):
-        replay_play_frames(suite, [0, 13])
+    with pytest.raises(ValueError, match=r"must lie in 0\.\.20"):
+        replay_play_frames(suite, [0, 21])
     layouts = EpisodeSuite("cube-single", 0, suite.episodes)
     with pytest.raises(ManifestError, match="only a trajectory suite"):
         replay_play_frames(layouts, [0])
