@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -86,11 +87,35 @@ class TableSubgoals(TensorDictModuleBase):
         return tensordict
 
 
-def oracle_frames(suite, trained, wm, every: int) -> dict[str, torch.Tensor]:
+@dataclass
+class OracleFrames:
     """Per suite episode: ``real`` and ``imagined`` subgoal tables (E, K, N, d), K - 1 subgoals ``every``
-    steps apart then the goal; the ``start`` tokens (E, N, d), end effector ``ee_pos`` (E, 3) and the
-    oracle's ``latents`` (E, K - 1, A), one latent action per subgoal; the ``start_states`` and ``replay``
-    (``replay_chunks`` on this task's simulator)."""
+    steps apart then the goal; the ``start`` tokens (E, N, d), end effector ``ee_pos`` (E, 3), the oracle's
+    ``latents`` (E, K - 1, A), one latent action per subgoal, and the ``start_states``; ``replay`` plays
+    chunks from a state on the task's simulator."""
+
+    real: torch.Tensor
+    imagined: torch.Tensor
+    start: torch.Tensor
+    ee_pos: torch.Tensor
+    latents: torch.Tensor
+    start_states: list
+    sim: object
+    layout: EntityLayout
+
+    def replay(self, state, chunks: torch.Tensor) -> torch.Tensor:
+        """The entity features (T, E, 9) after each of ``chunks`` (T, gap, 5) played open loop from ``state``."""
+        self.sim.set_state(state)
+        after = []
+        for chunk in chunks:
+            for action in chunk.numpy():
+                self.sim.step(action)
+            after.append(simulator_features(self.layout, self.sim))
+        return torch.stack(after)
+
+
+def oracle_frames(suite, trained, wm, every: int) -> OracleFrames:
+    """The suite's play episodes re-simulated, their frames as tokens and the world model's imagination."""
     offset = int(suite.provenance["offset"])
     marks = list(range(every, offset, every))  # env steps after the start: 33, 66, 99 for 100 and 33
     frames = replay_play_frames(suite, [0, *marks, offset])
@@ -103,7 +128,6 @@ def oracle_frames(suite, trained, wm, every: int) -> dict[str, torch.Tensor]:
         return trained.encoder(simulator_features(layout, sim)[None])[0]  # (N, d)
 
     out = {"real": [], "imagined": [], "start": [], "ee_pos": [], "latents": []}
-    start_states = [states[0] for states, _ in frames]
     for states, actions in frames:
         row = torch.stack([tokens(s) for s in states])  # (1 + K, N, d): start, subgoals, goal
         sim.set_state(states[0])
@@ -119,24 +143,11 @@ def oracle_frames(suite, trained, wm, every: int) -> dict[str, torch.Tensor]:
         out["latents"].append(latents)
     # sim is left open: closing OGBench's env here ends this process's EGL context, which the evaluation's
     # grasp-correction picture renders with afterwards
-    return {name: torch.stack(rows) for name, rows in out.items()} | {
-        "start_states": start_states,
-        "replay": lambda state, chunks: replay_chunks(sim, layout, state, chunks),
-    }
+    stacked = {name: torch.stack(rows) for name, rows in out.items()}
+    return OracleFrames(**stacked, start_states=[states[0] for states, _ in frames], sim=sim, layout=layout)
 
 
-def replay_chunks(sim, layout, state, chunks: torch.Tensor) -> torch.Tensor:
-    """The entity features (T, E, 9) after each of ``chunks`` (T, gap, 5) played open loop from ``state``."""
-    sim.set_state(state)
-    after = []
-    for chunk in chunks:
-        for action in chunk.numpy():
-            sim.step(action)
-        after.append(simulator_features(layout, sim))
-    return torch.stack(after)
-
-
-def plan_returns(frames: dict, suite, wm, encoder, planner_cfg: PlannerConfig) -> list[dict]:
+def plan_returns(frames: OracleFrames, suite, wm, encoder, planner_cfg: PlannerConfig) -> list[dict]:
     """Per episode, from its start towards its goal under the planner's own cost: the return (minus the cost)
     of the oracle's latent actions and of the plan the planner finds (its first plan of an episode), and how
     far each lies from the latents of real play chunks (``plan_latent_distance_ratio``: about 1 inside them).
@@ -155,15 +166,15 @@ def plan_returns(frames: dict, suite, wm, encoder, planner_cfg: PlannerConfig) -
     num_objects = len(get_task(suite.task).objects)
     rows = []
     for index in range(len(suite)):
-        slots, goal = frames["start"][index][None], frames["real"][index, -1][None]  # (1, N, d) each
+        slots, goal = frames.start[index][None], frames.real[index, -1][None]  # (1, N, d) each
         mask, reference = select_targets(slots, goal, "all", num_objects)
         start = planning_start(slots[:, None], goal, mask, reference)
         torch.manual_seed(index)
         if seeds is not None:
-            start.set(INIT_MEANS, seeds(frames["ee_pos"][index][None], slots))
+            start.set(INIT_MEANS, seeds(frames.ee_pos[index][None], slots))
         out = planner(start.clone())
         plan = out[PLAN]  # (1, T, A)
-        oracle = planner.action_spec.project(frames["latents"][index][None])  # (1, T, A)
+        oracle = planner.action_spec.project(frames.latents[index][None])  # (1, T, A)
         with torch.no_grad():
             returns, _ = planner.evaluate(start, torch.stack([oracle, plan], dim=-3))  # (1, 2)
         row = {
@@ -175,7 +186,7 @@ def plan_returns(frames: dict, suite, wm, encoder, planner_cfg: PlannerConfig) -
         }
         if planner_cfg.real_latents:  # the plan is real chunks: play them and compare with what was imagined
             chosen = prior.nearest(plan[0])[1]  # (T,) library indices
-            real = frames["replay"](frames["start_states"][index], library[chosen])  # (T, E, 9)
+            real = frames.replay(frames.start_states[index], library[chosen])  # (T, E, 9)
             imagined = world(out[SUBGOALS][0])  # (T, N, d) in world units
             row |= cube_outcomes(world(slots[0]), imagined, real, world(goal[0]), cubes)
             made = play.gather(library_rows[chosen[0]][[0, -1]])  # the first chunk's first and last frames in play
@@ -245,7 +256,7 @@ def main() -> None:
     frames = oracle_frames(suite, trained, wm, args.every)
     rows, starts = [], {}
     for kind in ("real", "imagined"):
-        method = oracle_method(suite.task, trained, frames[kind], args.every, kind)
+        method = oracle_method(suite.task, trained, getattr(frames, kind), args.every, kind)
         if not args.no_grasp_correction:
             correction = GraspCorrection(graspable_entities(suite.task), GraspCorrectionConfig())
             method = with_grasp_correction(method, correction)
@@ -267,7 +278,7 @@ def main() -> None:
 
     cfg = composed("evaluate", [f"task={suite.task}", *args.planner])
     planner_cfg = PlannerConfig.from_config(OmegaConf.to_container(cfg.planner, resolve=True))
-    if (planner_cfg.gap, planner_cfg.planning_horizon) != (args.every, frames["latents"].shape[1]):
+    if (planner_cfg.gap, planner_cfg.planning_horizon) != (args.every, frames.latents.shape[1]):
         print(f"planner gap {planner_cfg.gap} x T {planner_cfg.planning_horizon}: not the oracle's moves, no returns")
         return
     returns = plan_returns(frames, suite, wm, trained.encoder, planner_cfg)
