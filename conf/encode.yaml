@@ -12,3 +12,5 @@ rendition: 64px-fast  # states=patches: the rendition whose feature cache is poo
 pool: 4           # states=patches: average pool x pool blocks of the patch grid (1 = every patch, as DINO-WM)
 batch_size: 256
 device: cpu       # states=slots: where the OCE runs (cuda at scale)
+like: null        # states=entities: another dataset's entity cache (DIR/slots/entities-...) whose normalisation
+                  # and name to take (action-replay data for a world model trained on that cache)

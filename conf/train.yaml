@@ -39,6 +39,9 @@ dynamics:               # CDiT over slots (paper: depth 12, 4 heads, MLP ratio 2
   window: 100           # ... at random increasing steps inside this many
   stride: null          # or every `stride` steps (DINO-WM's fixed chunks of 25 steps)
   hidden: null          # null: the slot dim (paper); a width of its own for small tokens (entity states)
+  action_replay: null   # a dataset of play's actions replayed from other starts (recipes/collect.py oracle=replay),
+                        # encoded like `slots` (recipes/encode.py like=): its windows join play's in every batch
+  action_replay_fraction: 0.5  # ... as this fraction of each batch
 
 action_encoder:         # paper: 5 -> 256, depth 3, 4 heads -> 32
   hidden: 256

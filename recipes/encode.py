@@ -5,6 +5,7 @@ from the privileged state (the entity-state track: no rendering).
     python recipes/encode.py data=data/cube-single run=outputs/oce-run
     python recipes/encode.py data=data/cube-single states=patches rendition=64px-fast pool=4 backbone=pixels
     python recipes/encode.py data=data/cube-single states=entities
+    python recipes/encode.py data=data/cube-single-replay states=entities like=data/cube-single/slots/entities-...
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def main(cfg: DictConfig):
         backbone = make_backbone(cfg.backbone.name, cfg.backbone.patch_size, cfg.backbone.weights)
         directory = encode_patch_states(cfg.data, cfg.rendition, backbone, cfg.pool, cfg.backbone.weights)
     elif cfg.states == "entities":
-        directory = encode_entity_states(cfg.data)
+        directory = encode_entity_states(cfg.data, like=cfg.like)
     else:
         raise ValueError(f"states={cfg.states!r} is not one of slots, patches, entities")
     print(f"states written to {directory}")

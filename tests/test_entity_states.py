@@ -18,6 +18,8 @@ from worlddp.data.entity_states import (
     normalisation,
     stored_features,
 )
+from worlddp.data.play_env import PlayEnv
+from worlddp.data.play_policy import ActionReplayPolicy
 from worlddp.data.slots import SLOT_CARD, open_slots, run_slot_card
 from worlddp.data.storage import (
     CARD,
@@ -194,6 +196,71 @@ def test_a_cache_of_another_dataset_is_refused_and_an_incomplete_dataset_is_not_
     write_json_atomic(other / CARD, card)
     with pytest.raises(ValueError, match="not completely collected"):
         encode_entity_states(other, progress=False)
+
+
+def test_action_replay_repeats_train_actions_from_new_starts_into_a_cache_read_like_plays(entity_dataset, tmp_path):
+    root, name = entity_dataset
+    with pytest.raises(ValueError, match="needs replay_from"):
+        CollectionConfig("cube-single", episodes=2, episode_len=24, oracle="replay")
+    replay = tmp_path / "replay"
+    config = CollectionConfig("cube-single", episodes=2, episode_len=24, seed=1, oracle="replay", replay_from=str(root))
+    collect(replay, config, progress=False)
+    source, replayed = PlayData(root), PlayData(replay)
+    policy = ActionReplayPolicy("cube-single", 1, str(root))
+    for slot, episode in enumerate(replayed.episode_ids):
+        from_slot = policy.source_slot(episode)
+        assert from_slot in source.slots("train").tolist()
+        assert torch.equal(replayed.episode_actions(slot), source.episode_actions(from_slot))
+        start, source_start = replayed.storage[slot * 24][keys.CUBE_POS], source.storage[from_slot * 24][keys.CUBE_POS]
+        assert not torch.allclose(start, source_start), "a new start: the cube is elsewhere"
+    with pytest.raises(FileNotFoundError, match="not an entity-state cache"):
+        encode_entity_states(replay, progress=False, like=root)
+    directory = encode_entity_states(replay, progress=False, like=root / "slots" / name)
+    card, play_card = read_json(directory / SLOT_CARD), read_json(root / "slots" / name / SLOT_CARD)
+    assert directory.name == name and card["source"]["normalised_like"] == play_card["source"]["dataset"]
+    for column in ("mean", "scale"):
+        assert card["source"][column] == play_card["source"][column], f"the play cache's {column}"
+    encoder, _, _ = load_state_encoder(root, play_card)
+    layout = EntityLayout.of(get_task("cube-single"), PlayEnv("cube-single", [0], 24, 0).sim)
+    rows = torch.tensor([0, 13, 47])
+    assert torch.allclose(open_slots(replay, name)[SLOTS][rows], encoder(stored_features(replayed, layout, rows)))
+
+
+def test_the_world_model_trains_on_action_replay_windows_only_when_they_are_encoded_like_play(entity_dataset, tmp_path):
+    from tests.conftest import run_script
+
+    root, name = entity_dataset
+    replay = tmp_path / "replay"
+    collect(
+        replay,
+        CollectionConfig("cube-single", episodes=2, episode_len=24, seed=1, oracle="replay", replay_from=str(root)),
+        progress=False,
+    )
+    train = [
+        "recipes/train.py",
+        "stage=dynamics",
+        f"data={root}",
+        f"slots={name}",
+        f"dynamics.action_replay={replay}",
+        "dynamics.action_replay_fraction=0.5",
+        "batch_size=4",
+        "train.steps=2",
+        "train.eval_every=2",
+        "threads=1",
+        "dynamics.depth=1",
+        "dynamics.hidden=16",
+        "dynamics.window=12",
+        "action_encoder.hidden=16",
+        "action_encoder.depth=1",
+        "action_encoder.heads=2",
+    ]
+    refused = run_script(*train, f"hydra.run.dir={tmp_path / 'refused'}")
+    assert refused.returncode != 0 and "encoded like" in refused.stderr and "like=" in refused.stderr
+    encode_entity_states(replay, progress=False, like=root / "slots" / name)
+    result = run_script(*train, f"hydra.run.dir={tmp_path / 'dyn'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    metrics = read_json(tmp_path / "dyn" / "metrics.json")
+    assert metrics["steps"] == 2 and math.isfinite(metrics["replay_error_ratio_1"])
 
 
 def tiny_state_worlddp(task: str, encoder: EntityStateEncoder) -> HierarchicalPolicy:

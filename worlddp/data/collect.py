@@ -20,7 +20,7 @@ from tqdm import tqdm
 from worlddp.collectors import make_collector
 from worlddp.data import keys as dk
 from worlddp.data.play_env import PlayEnv
-from worlddp.data.play_policy import ORACLE_KINDS, OraclePlayPolicy
+from worlddp.data.play_policy import ORACLE_KINDS, REPLAY, ActionReplayPolicy, OraclePlayPolicy
 from worlddp.data.storage import (
     CARD,
     STATES,
@@ -48,13 +48,19 @@ class CollectionConfig:
     seed: int = 0
     oracle: str = "plan"
     noise: float = 0.1
+    replay_from: str | None = None  # oracle=replay: the play dataset whose recorded actions are replayed
 
     def __post_init__(self):
         get_task(self.task)
         if self.episodes < 1 or self.episode_len < 2:
             raise ValueError(f"episodes={self.episodes} and episode_len={self.episode_len} must be >= 1 and >= 2")
-        if self.oracle not in ORACLE_KINDS:
-            raise ValueError(f"oracle={self.oracle!r} is not one of {ORACLE_KINDS}")
+        if self.oracle not in (*ORACLE_KINDS, REPLAY):
+            raise ValueError(f"oracle={self.oracle!r} is not one of {(*ORACLE_KINDS, REPLAY)}")
+        if (self.oracle == REPLAY) != (self.replay_from is not None):
+            raise ValueError(
+                f"oracle={self.oracle!r} with replay_from={self.replay_from!r}: oracle=replay needs "
+                "replay_from=PLAY_DIR (the dataset whose actions it replays), and only it takes one"
+            )
         if not (math.isfinite(self.noise) and self.noise >= 0):
             raise ValueError(
                 f"noise={self.noise} must be a finite number >= 0 (the oracles' noise level; OGBench uses 0.1)"
@@ -147,9 +153,13 @@ def _worker_lists(ids: list[int], workers: int) -> list[list[int]]:
 
 def _make_collector(config: CollectionConfig, lists: list[list[int]], backend: str, options: dict | None):
     env_fns = [partial(PlayEnv, config.task, lst, config.episode_len, config.seed) for lst in lists]
+    if config.oracle == REPLAY:
+        policy_factory = partial(ActionReplayPolicy, config.task, config.seed, config.replay_from)
+    else:
+        policy_factory = partial(OraclePlayPolicy, config.task, config.seed, config.oracle, config.noise)
     return make_collector(
         env_fns,
-        policy_factory=partial(OraclePlayPolicy, config.task, config.seed, config.oracle, config.noise),
+        policy_factory=policy_factory,
         frames_per_worker=config.episode_len,  # one whole episode per worker per batch
         rounds=len(lists[0]),
         backend=backend,

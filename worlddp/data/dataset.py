@@ -211,6 +211,11 @@ class PlayData:
         rows = self.chunk_rows(count, length, split, seed)
         return self._columns.get(dk.ACTION)[rows.reshape(-1)].reshape(count, length, -1).float()
 
+    def episode_actions(self, slot: int) -> torch.Tensor:
+        """(L, 5) the stored actions of episode slot ``slot``."""
+        start = slot * self.episode_len
+        return self._columns.get(dk.ACTION)[start : start + self.episode_len]
+
     def chunk_rows(self, count: int, length: int, split: str = "train", seed: int = 0) -> torch.Tensor:
         """The stored rows (count, length) of the chunks ``action_chunks`` draws with the same arguments."""
         if not 1 <= length < self.episode_len:

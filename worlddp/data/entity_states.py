@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
-from worlddp.data.storage import DerivedColumns, dataset_identity
+from worlddp.data.storage import DatasetMismatch, DerivedColumns, dataset_identity
 from worlddp.envs import get_task, keys
 from worlddp.envs.entities import ENTITY_WIDTH, EntityLayout, entity_features
 from worlddp.modules.oce import SLOTS
@@ -86,9 +86,31 @@ def _layout(task: str) -> EntityLayout:
 STATS_ROWS = 200_000  # frames the normalisation is computed from (evenly spaced over the train episodes)
 
 
-def encode_entity_states(root: str | Path, progress: bool = True) -> Path:
+def _borrowed_normalisation(like: Path, task: str, entities: tuple[str, ...]) -> tuple[str, dict]:
+    """(name, source) of the entity cache ``like`` (DIR/slots/entities-...) of another dataset, whose
+    normalisation a cache of ``task`` borrows."""
+    card_path = like / SLOT_CARD
+    if not card_path.is_file() or not is_entity_cache(json.loads(card_path.read_text())):
+        raise FileNotFoundError(
+            f"like={like} is not an entity-state cache: pass DIR/slots/entities-... of a dataset encoded with "
+            "recipes/encode.py states=entities"
+        )
+    source = json.loads(card_path.read_text())["source"]
+    if source["dataset"]["task"] != task or tuple(source["entities"]) != entities:
+        raise DatasetMismatch(
+            f"like={like} holds {source['dataset']['task']} tokens of {source['entities']}, not {task}'s "
+            f"{list(entities)}: pass an entity cache of a {task} dataset"
+        )
+    return like.name, source
+
+
+def encode_entity_states(root: str | Path, progress: bool = True, like: str | Path | None = None) -> Path:
     """Write the normalised entity tokens of every stored frame of ``root``; returns the cache dir. The
-    dataset must be complete: its normalisation is computed once, from its train episodes."""
+    dataset must be complete: its normalisation is computed once, from its train episodes.
+
+    ``like``: the entity cache of another dataset (DIR/slots/entities-...) whose normalisation and name
+    this cache takes instead, so that a model trained on that cache reads this one the same way (the
+    world model's action-replay data)."""
     root = Path(root)
     data = PlayData(root)
     if not data.card["counts"].get("complete"):
@@ -98,19 +120,26 @@ def encode_entity_states(root: str | Path, progress: bool = True) -> Path:
         )
     layout = _layout(data.task)
     length = data.episode_len
-    train_rows = (data.slots("train")[:, None] * length + torch.arange(length)).reshape(-1)
-    sample = train_rows[torch.linspace(0, len(train_rows) - 1, min(STATS_ROWS, len(train_rows))).long()]
-    mean, scale = normalisation(stored_features(data, layout, sample), layout.entities)
     dataset = dataset_identity(data.card)
+    if like is None:
+        train_rows = (data.slots("train")[:, None] * length + torch.arange(length)).reshape(-1)
+        sample = train_rows[torch.linspace(0, len(train_rows) - 1, min(STATS_ROWS, len(train_rows))).long()]
+        mean, scale = normalisation(stored_features(data, layout, sample), layout.entities)
+        digest = hashlib.sha256(json.dumps(dataset, sort_keys=True).encode()).hexdigest()[:12]
+        name, borrowed = f"{ENTITIES}-{digest}", {}
+    else:
+        name, source = _borrowed_normalisation(Path(like), data.task, layout.entities)
+        mean, scale = torch.tensor(source["mean"]), torch.tensor(source["scale"])
+        borrowed = {"normalised_like": source["dataset"]}
     identity = {
         "kind": ENTITIES,
         "dataset": dataset,
         "entities": list(layout.entities),
         "mean": mean.tolist(),
         "scale": scale.tolist(),
+        **borrowed,
     }
-    digest = hashlib.sha256(json.dumps(dataset, sort_keys=True).encode()).hexdigest()[:12]
-    directory = root / SLOT_DIR / f"{ENTITIES}-{digest}"
+    directory = root / SLOT_DIR / name
     cache = DerivedColumns(
         directory,
         SLOT_CARD,

@@ -1,4 +1,5 @@
-"""``OraclePlayPolicy``: OGBench's scripted oracles as a TorchRL policy over ``PlayEnv`` observations.
+"""Play policies over ``PlayEnv`` observations: ``OraclePlayPolicy``, OGBench's scripted oracles, and
+``ActionReplayPolicy``, another dataset's recorded actions played from this episode's start.
 
 Per sub-task it builds the oracle of the current target (cube, button, drawer or window) from the
 OGBench info the env exposes under ``"oracle"``, acts with it, and sets ``retarget`` when the oracle is
@@ -21,6 +22,7 @@ from worlddp.envs.simulator import make_ogbench_env
 from worlddp.envs.tasks import get_task
 
 ORACLE_KINDS = ("plan", "markov")
+REPLAY = "replay"  # the play kind of ``ActionReplayPolicy``
 MARKOV_MIN_NORM = 0.4  # OGBench's noisy-dataset setting
 
 
@@ -105,4 +107,55 @@ class OraclePlayPolicy(TensorDictModuleBase):
         shape = tensordict.shape
         tensordict.set(dk.ACTION, torch.as_tensor(np.stack(actions), dtype=torch.float32).reshape(*shape, 5))
         tensordict.set(dk.RETARGET, torch.tensor(retargets).reshape(*shape, 1))
+        return tensordict
+
+
+class ActionReplayPolicy(TensorDictModuleBase):
+    """Plays the recorded actions of another play dataset's train episodes, step for step, from each
+    episode's own start: the arm makes play's motions where the objects are not where they were in play
+    (reaches and carries past a cube, pushes into one), the (state, action) pairs that play lacks.
+
+    Episode ``e`` replays the source's train episode number ``crc32(seed/task/e)`` modulo their count.
+
+    Args:
+        task: worlddp task name (the source's).
+        seed: the collection seed.
+        source: the play dataset directory whose actions are replayed.
+    """
+
+    def __init__(self, task: str, seed: int, source: str):
+        super().__init__()
+        from worlddp.data.dataset import PlayData  # the dataset module imports torchrl's replay buffers
+
+        data = PlayData(source)
+        if data.task != get_task(task).name:
+            raise ValueError(f"replay_from={source} holds {data.task} play, not {task}: replay a {task} dataset")
+        if not data.card["counts"].get("complete"):
+            raise ValueError(
+                f"replay_from={source} is not completely collected: finish it first (recipes/collect.py resumes), "
+                "so that every episode replays the same source episode however often collection is resumed"
+            )
+        self.task, self.seed = data.task, int(seed)
+        self._slots = data.slots("train")
+        if not len(self._slots):
+            raise ValueError(f"replay_from={source} has no train episode to replay")
+        self._actions = data.episode_actions  # slot -> (L, 5)
+        self._source_len = data.episode_len
+        self.in_keys = [dk.EPISODE, dk.STEP]
+        self.out_keys = [dk.ACTION, dk.RETARGET]
+
+    def source_slot(self, episode: int) -> int:
+        """The source slot episode ``episode`` replays."""
+        return int(self._slots[zlib.crc32(f"{self.seed}/{self.task}/{episode}".encode()) % len(self._slots)])
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        flat = tensordict.reshape(-1)
+        actions = []
+        for episode, step in zip(flat[dk.EPISODE].reshape(-1).tolist(), flat[dk.STEP].reshape(-1).tolist()):
+            if step >= self._source_len:
+                raise ValueError(f"step {step} is past the source's {self._source_len}-step episodes")
+            actions.append(self._actions(self.source_slot(episode))[step])
+        shape = tensordict.shape
+        tensordict.set(dk.ACTION, torch.stack(actions).float().reshape(*shape, 5))
+        tensordict.set(dk.RETARGET, torch.zeros(*shape, 1, dtype=torch.bool))
         return tensordict
