@@ -267,3 +267,25 @@ def test_an_experiment_concurrent_that_may_not_run_at_once_is_refused():
     exp.policy.append("policy.imagined_goals=RUN")  # the policy now reads the finished dynamics run
     with pytest.raises(ValueError, match="leave policy out of experiment.concurrent"):
         dry_run(exp, log=lambda *_: None)
+
+
+def test_action_replay_adds_its_collection_and_cache_before_the_world_model_that_reads_them(tmp_path):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.pipeline.stages import SLOTS_PLACEHOLDER, plan_stages
+
+    plain = composed("pipeline", ["experiment=state-micro"]).experiment
+    exp = composed("pipeline", ["experiment=state-micro", "+experiment.action_replay=['episodes=2']"]).experiment
+    root = tmp_path / "run"
+    stages = {stage.name: stage for stage in plan_stages(exp, root)}
+    names = list(stages)
+    assert names[:4] == ["collect", "encode", "collect-replay", "encode-replay"]
+    assert names[4:] == [s.name for s in plan_stages(plain, root)][2:], "the rest of the plan unchanged"
+    assert {"oracle=replay", f"replay_from={root / 'data'}", f"out={root / 'replay'}", "episodes=2"} <= set(
+        stages["collect-replay"].overrides
+    )
+    assert f"like={root / 'data' / 'slots' / SLOTS_PLACEHOLDER}" in stages["encode-replay"].overrides
+    assert f"dynamics.action_replay={root / 'replay'}" in stages["dynamics"].overrides
+    assert not any(o.startswith("dynamics.action_replay=") for s in plan_stages(plain, root) for o in s.overrides)
+    pixels = composed("pipeline", ["experiment=micro", "+experiment.action_replay=['episodes=2']"]).experiment
+    with pytest.raises(ValueError, match="needs states: entities"):
+        plan_stages(pixels, root)

@@ -5,6 +5,9 @@ name: state-cube-single
 task: cube-single
 states: entities
 collect: [episodes=600, episode_len=200, workers=2]        # 120 000 frames of plan-oracle play (10 x tiny)
+# Play's recorded actions replayed from new starts (recipes/collect.py oracle=replay), half of each world-model batch:
+# the collection's overrides, e.g. [episodes=300, seed=1, workers=2]; [] for none.
+action_replay: []
 render: []
 backbone: []
 oce: []

@@ -2,7 +2,9 @@
 
 collect -> render -> features -> oce -> encode -> dynamics -> contact -> policy -> evaluate_wm ->
 evaluate (WorldDP with each planner, and DP) -> report; on the entity-state track (``states: entities``)
-encode writes entity tokens straight from the play data, with no render, features or oce stage. An
+encode writes entity tokens straight from the play data, with no render, features or oce stage (and, with
+``action_replay``, collect-replay and encode-replay add play's actions replayed from new starts to the world
+model's data). An
 experiment with a ``table`` section then trains the baselines and ablations (patch states, their world
 model, contact head and DP, DP100, HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows
 (``conf/row/``). Each stage runs its recipe as a user would, with ``hydra.run.dir`` under the pipeline's
@@ -95,13 +97,30 @@ def _state_stages(exp: DictConfig, root: Path) -> list[Stage]:
     entity tokens of the play data alone."""
     data = root / "data"
     if states_of(exp) == "entities":
-        return [Stage("encode", "encode.py", [f"data={data}", "states=entities"])]
+        return [Stage("encode", "encode.py", [f"data={data}", "states=entities"]), *_action_replay_stages(exp, root)]
+    if exp.get("action_replay"):
+        raise ValueError("experiment.action_replay is encoded like the play's entity tokens: it needs states: entities")
     rendition, backbone = rendition_of(exp), list(exp.backbone)
     return [
         Stage("render", "render.py", [f"data={data}", *exp.render]),
         Stage("features", "cache_features.py", [f"data={data}", f"rendition={rendition}", *backbone]),
         Stage("oce", "train.py", ["stage=oce", f"data={data}", f"rendition={rendition}", *backbone, *exp.oce]),
         Stage("encode", "encode.py", [f"data={data}", f"run={root / 'oce'}"]),
+    ]
+
+
+def _action_replay_stages(exp: DictConfig, root: Path) -> list[Stage]:
+    """With ``experiment.action_replay`` (the overrides of its collection): play's recorded actions replayed
+    from new starts (``oracle=replay``) into ``replay/``, and its entity tokens normalised like the play's,
+    for the world model's batches (``dynamics.action_replay``)."""
+    if not exp.get("action_replay"):
+        return []
+    replay, data = root / "replay", root / "data"
+    collect = [f"task={exp.task}", f"out={replay}", "oracle=replay", f"replay_from={data}", *exp.action_replay]
+    like = f"like={data / SLOT_DIR / SLOTS_PLACEHOLDER}"
+    return [
+        Stage("collect-replay", "collect.py", collect),
+        Stage("encode-replay", "encode.py", [f"data={replay}", "states=entities", like]),
     ]
 
 
@@ -113,7 +132,7 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
     stages = [
         Stage("collect", "collect.py", [f"task={exp.task}", f"out={data}", *exp.collect]),
         *_state_stages(exp, root),
-        Stage("dynamics", "train.py", ["stage=dynamics", *on_slots, *exp.dynamics]),
+        Stage("dynamics", "train.py", ["stage=dynamics", *on_slots, *_replay_windows(exp, root), *exp.dynamics]),
         Stage("contact", "train.py", ["stage=contact", *on_slots, *exp.contact]),
         Stage("policy", "train.py", ["stage=policy", *on_slots, *exp.policy]),
         Stage("evaluate_wm", "evaluate_wm.py", [trained("dynamics"), trained("contact"), *exp.evaluate_wm]),
@@ -178,6 +197,10 @@ def _row_stage(exp: DictConfig, root: Path, task: str, suite: str, row: str) -> 
     manifest = suite_manifest(root, task, suite)
     arguments = [f"task={task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate]
     return Stage(f"eval-{task}-{suite}-{row}", "evaluate.py", arguments)
+
+
+def _replay_windows(exp: DictConfig, root: Path) -> list[str]:
+    return [f"dynamics.action_replay={root / 'replay'}"] if exp.get("action_replay") else []
 
 
 def suite_manifest(root: Path, task: str, suite: str) -> Path:
