@@ -1,7 +1,7 @@
 """Play policies over ``PlayEnv`` observations: ``OraclePlayPolicy``, OGBench's scripted oracles, and
 ``ActionReplayPolicy``, another dataset's recorded actions played from this episode's start.
 
-Per sub-task it builds the oracle of the current target (cube, button, drawer or window) from the
+Per sub-task ``OraclePlayPolicy`` builds the oracle of the current target (cube, button, drawer or window) from the
 OGBench info the env exposes under ``"oracle"``, acts with it, and sets ``retarget`` when the oracle is
 done. Oracle randomness (plans, Markov noise) comes from numpy's global generator, which is reseeded
 from (seed, task, episode, sub-task) whenever a sub-task starts, so an episode replays exactly.
