@@ -1,6 +1,7 @@
 """Evaluate a trained world model: open-loop error vs. copying, contact AUROC, and a rollout picture.
 
 python recipes/evaluate_wm.py dynamics_run=runs/dynamics contact_run=runs/contact
+python recipes/evaluate_wm.py dynamics_run=runs/dynamics data=data/cube-single-replay   # on action replay
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ def main(cfg: DictConfig) -> dict:
         cfg.planner_gap,
         cfg.planner_horizon,
         cfg.decoder_run,
+        cfg.data,
     )
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=1))
     print({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()})

@@ -16,6 +16,7 @@ from worlddp.data.dataset import PlayData
 from worlddp.data.entity_states import (
     encode_entity_states,
     normalisation,
+    open_tokens_like,
     stored_features,
 )
 from worlddp.data.play_env import PlayEnv
@@ -198,14 +199,26 @@ def test_a_cache_of_another_dataset_is_refused_and_an_incomplete_dataset_is_not_
         encode_entity_states(other, progress=False)
 
 
-def test_action_replay_repeats_train_actions_from_new_starts_into_a_cache_read_like_plays(entity_dataset, tmp_path):
+@pytest.fixture(scope="module")
+def replay_dataset(entity_dataset, tmp_path_factory):
+    """A 2 x 24 action-replay dataset of ``entity_dataset``'s actions, encoded like its cache."""
+    root, name = entity_dataset
+    replay = tmp_path_factory.mktemp("replay") / "ds"
+    config = CollectionConfig("cube-single", episodes=2, episode_len=24, seed=1, oracle="replay", replay_from=str(root))
+    collect(replay, config, progress=False)
+    with pytest.raises(FileNotFoundError, match="not an entity-state cache"):
+        encode_entity_states(replay, progress=False, like=root)
+    encode_entity_states(replay, progress=False, like=root / "slots" / name)
+    return replay
+
+
+def test_action_replay_repeats_train_actions_from_new_starts_into_a_cache_read_like_plays(
+    entity_dataset, replay_dataset
+):
     root, name = entity_dataset
     with pytest.raises(ValueError, match="needs replay_from"):
         CollectionConfig("cube-single", episodes=2, episode_len=24, oracle="replay")
-    replay = tmp_path / "replay"
-    config = CollectionConfig("cube-single", episodes=2, episode_len=24, seed=1, oracle="replay", replay_from=str(root))
-    collect(replay, config, progress=False)
-    source, replayed = PlayData(root), PlayData(replay)
+    source, replayed = PlayData(root), PlayData(replay_dataset)
     policy = ActionReplayPolicy("cube-single", 1, str(root))
     for slot, episode in enumerate(replayed.episode_ids):
         from_slot = policy.source_slot(episode)
@@ -213,35 +226,33 @@ def test_action_replay_repeats_train_actions_from_new_starts_into_a_cache_read_l
         assert torch.equal(replayed.episode_actions(slot), source.episode_actions(from_slot))
         start, source_start = replayed.storage[slot * 24][keys.CUBE_POS], source.storage[from_slot * 24][keys.CUBE_POS]
         assert not torch.allclose(start, source_start), "a new start: the cube is elsewhere"
-    with pytest.raises(FileNotFoundError, match="not an entity-state cache"):
-        encode_entity_states(replay, progress=False, like=root)
-    directory = encode_entity_states(replay, progress=False, like=root / "slots" / name)
-    card, play_card = read_json(directory / SLOT_CARD), read_json(root / "slots" / name / SLOT_CARD)
-    assert directory.name == name and card["source"]["normalised_like"] == play_card["source"]["dataset"]
+    card, play_card = (
+        read_json(replay_dataset / "slots" / name / SLOT_CARD),
+        read_json(root / "slots" / name / SLOT_CARD),
+    )
+    assert card["source"]["normalised_like"] == play_card["source"]["dataset"]
     for column in ("mean", "scale"):
         assert card["source"][column] == play_card["source"][column], f"the play cache's {column}"
     encoder, _, _ = load_state_encoder(root, play_card)
     layout = EntityLayout.of(get_task("cube-single"), PlayEnv("cube-single", [0], 24, 0).sim)
     rows = torch.tensor([0, 13, 47])
-    assert torch.allclose(open_slots(replay, name)[SLOTS][rows], encoder(stored_features(replayed, layout, rows)))
+    tokens = open_slots(replay_dataset, name)[SLOTS][rows]
+    assert torch.allclose(tokens, encoder(stored_features(replayed, layout, rows)))
 
 
-def test_the_world_model_trains_on_action_replay_windows_only_when_they_are_encoded_like_play(entity_dataset, tmp_path):
+def test_the_world_model_trains_and_is_scored_on_action_replay_only_if_encoded_like_play(
+    entity_dataset, replay_dataset, tmp_path
+):
     from tests.conftest import run_script
+    from worlddp.eval.world_model import evaluate_world_model
 
     root, name = entity_dataset
-    replay = tmp_path / "replay"
-    collect(
-        replay,
-        CollectionConfig("cube-single", episodes=2, episode_len=24, seed=1, oracle="replay", replay_from=str(root)),
-        progress=False,
-    )
-    train = [
+    result = run_script(
         "recipes/train.py",
         "stage=dynamics",
         f"data={root}",
         f"slots={name}",
-        f"dynamics.action_replay={replay}",
+        f"dynamics.action_replay={replay_dataset}",
         "dynamics.action_replay_fraction=0.5",
         "batch_size=4",
         "train.steps=2",
@@ -253,14 +264,20 @@ def test_the_world_model_trains_on_action_replay_windows_only_when_they_are_enco
         "action_encoder.hidden=16",
         "action_encoder.depth=1",
         "action_encoder.heads=2",
-    ]
-    refused = run_script(*train, f"hydra.run.dir={tmp_path / 'refused'}")
-    assert refused.returncode != 0 and "encoded like" in refused.stderr and "like=" in refused.stderr
-    encode_entity_states(replay, progress=False, like=root / "slots" / name)
-    result = run_script(*train, f"hydra.run.dir={tmp_path / 'dyn'}")
+        f"hydra.run.dir={tmp_path / 'dyn'}",
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     metrics = read_json(tmp_path / "dyn" / "metrics.json")
     assert metrics["steps"] == 2 and math.isfinite(metrics["replay_error_ratio_1"])
+    on_replay = evaluate_world_model(tmp_path / "dyn", None, tmp_path, 4, 5, 2, data_dir=replay_dataset)
+    assert on_replay["data"] == str(replay_dataset) and math.isfinite(on_replay["planner_object_ratio_2"])
+    alone = tmp_path / "alone"
+    collect(alone, CollectionConfig("cube-single", episodes=2, episode_len=24, seed=2), progress=False)
+    with pytest.raises(DatasetMismatch, match="encoded like"):  # no cache of that name
+        evaluate_world_model(tmp_path / "dyn", None, tmp_path, 4, 5, 2, data_dir=alone)
+    encode_entity_states(alone, progress=False).rename(alone / "slots" / name)  # its own normalisation, play's name
+    with pytest.raises(DatasetMismatch, match=f"like={root / 'slots' / name}"):
+        open_tokens_like(alone, root, name, read_json(root / "slots" / name / SLOT_CARD), "dynamics.action_replay")
 
 
 def tiny_state_worlddp(task: str, encoder: EntityStateEncoder) -> HierarchicalPolicy:

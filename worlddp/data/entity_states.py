@@ -20,7 +20,7 @@ from tensordict import TensorDict
 from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.slots import SLOT_CARD, SLOT_DIR
+from worlddp.data.slots import SLOT_CARD, SLOT_DIR, open_slots
 from worlddp.data.storage import DatasetMismatch, DerivedColumns, dataset_identity
 from worlddp.envs import get_task, keys
 from worlddp.envs.entities import ENTITY_WIDTH, EntityLayout, entity_features
@@ -156,6 +156,28 @@ def encode_entity_states(root: str | Path, progress: bool = True, like: str | Pa
         rows = torch.arange(slot * length, (slot + 1) * length)
         cache.commit(slot, TensorDict({SLOTS: encoder(stored_features(data, layout, rows))}, batch_size=[length]))
     return directory
+
+
+def open_tokens_like(root: str | Path, play: str | Path, name: str, slot_card: dict, made_for: str) -> PlayData:
+    """Dataset ``root`` with its entity cache ``name`` joined, which must be encoded with the normalisation of
+    cache ``name`` of dataset ``play`` (card ``slot_card``): its own, or borrowed with
+    ``encode_entity_states(like=...)``, so that a model trained on ``play`` reads it the same way;
+    ``made_for`` names the setting in errors."""
+    data = PlayData(root)
+    made_from = slot_card["source"].get("dataset")
+    if data.task != made_from["task"]:
+        raise ValueError(
+            f"{made_for}={root} holds {data.task} play, not {made_from['task']}: pass a {made_from['task']} dataset"
+        )
+    card_path = Path(root) / SLOT_DIR / name / SLOT_CARD
+    source = json.loads(card_path.read_text())["source"] if card_path.is_file() else {}
+    if made_from not in (source.get("dataset"), source.get("normalised_like")):
+        raise DatasetMismatch(
+            f"{made_for}={root} has no state cache {name} encoded like {play}'s, which the model trained on: make "
+            f"it with `python recipes/encode.py data={root} states=entities like={Path(play) / SLOT_DIR / name}`"
+        )
+    data.join(open_slots(root, name))
+    return data
 
 
 def is_entity_cache(slot_card: dict) -> bool:

@@ -13,7 +13,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.entity_states import is_entity_cache
+from worlddp.data.entity_states import is_entity_cache, open_tokens_like
 from worlddp.data.slots import open_slots, run_slot_card
 from worlddp.data.windows import fixed_batches, window_moves
 from worlddp.envs import get_task, keys
@@ -56,17 +56,25 @@ def evaluate_world_model(
     planner_gap: int | None = None,
     planner_horizon: int | None = None,
     decoder_run: str | Path | None = None,
+    data_dir: str | Path | None = None,
 ) -> dict:
+    """The world model's (and contact head's) figures on the held-out episodes of its own play data, or of
+    ``data_dir``, another dataset whose entity tokens are encoded like its own (e.g. action replay)."""
     dynamics_run = Path(dynamics_run)
     cfg = run_config(dynamics_run)
     slot_card = run_slot_card(cfg)
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     oce_cfg, oce = (None, None) if is_entity_cache(slot_card) else load_oce_run(slot_card["source"]["run"])[:2]
-    data = PlayData(cfg.data, rendition=None if oce_cfg is None else oce_cfg.rendition)
-    data.join(open_slots(cfg.data, cfg.slots))
+    if data_dir is not None:
+        if oce is not None:
+            raise ValueError("data= evaluates on another dataset's entity tokens: the run must be on entity states")
+        data = open_tokens_like(data_dir, cfg.data, cfg.slots, slot_card, "data")
+    else:
+        data = PlayData(cfg.data, rendition=None if oce_cfg is None else oce_cfg.rendition)
+        data.join(open_slots(cfg.data, cfg.slots))
     split = data.held_out_split
     window = min(cfg.dynamics.window, data.episode_len)
-    metrics: dict = {"task": data.task, "split": split}
+    metrics: dict = {"task": data.task, "split": split, "data": str(data.root)}
     with torch.no_grad():
         windows = fixed_batches(data.dynamics_windows(batch_size, split, ROLLOUT_STEPS + 1, window), seed=2)
         metrics |= open_loop_errors(model, windows, horizons=tuple(range(1, ROLLOUT_STEPS + 1)))

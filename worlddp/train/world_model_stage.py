@@ -11,8 +11,8 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.slots import SLOT_CARD, SLOT_DIR, open_slots, run_slot_card
-from worlddp.data.storage import DatasetMismatch, read_json
+from worlddp.data.entity_states import open_tokens_like
+from worlddp.data.slots import SLOT_DIR, open_slots, run_slot_card
 from worlddp.data.windows import VAL_BATCHES, fixed_batches, window_predictions
 from worlddp.envs import get_task, keys
 from worlddp.eval.world_model import contact_aurocs, open_loop_errors
@@ -39,24 +39,6 @@ def open_slot_data(cfg: DictConfig) -> tuple[PlayData, dict]:
     return data, run_slot_card(cfg)
 
 
-def open_action_replay(root: str, cfg: DictConfig, slot_card: dict) -> PlayData:
-    """The action-replay dataset ``root`` (``recipes/collect.py oracle=replay``) with its state cache of the
-    same name as the play's, which must have been encoded with the play cache's normalisation
-    (``recipes/encode.py states=entities like=...``)."""
-    replay = PlayData(root)
-    if replay.task != slot_card["source"]["dataset"]["task"]:
-        raise ValueError(f"dynamics.action_replay={root} holds {replay.task} play, not {cfg.data}'s task")
-    card_path = Path(root) / SLOT_DIR / cfg.slots / SLOT_CARD
-    card = read_json(card_path) if card_path.is_file() else None
-    if card is None or card["source"].get("normalised_like") != slot_card["source"].get("dataset"):
-        raise DatasetMismatch(
-            f"dynamics.action_replay={root} has no state cache {cfg.slots} encoded like {cfg.data}'s: make it "
-            f"with `python recipes/encode.py data={root} states=entities like={Path(cfg.data) / SLOT_DIR / cfg.slots}`"
-        )
-    replay.join(open_slots(root, cfg.slots))
-    return replay
-
-
 def finish_run(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, extra: dict) -> dict:
     metrics = trainer.fit(resume=cfg.resume, run_config=cfg)
     result = {"stage": stage, "steps": trainer.step, **extra, **metrics}
@@ -72,7 +54,9 @@ def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
     windows = dict(n_frames=dyn.n_frames, window=dyn.window, stride=dyn.get("stride"))
-    replay = None if dyn.get("action_replay") is None else open_action_replay(dyn.action_replay, cfg, slot_card)
+    replay = None
+    if dyn.get("action_replay") is not None:
+        replay = open_tokens_like(dyn.action_replay, cfg.data, cfg.slots, slot_card, "dynamics.action_replay")
     replay_batch = 0 if replay is None else round(cfg.batch_size * dyn.action_replay_fraction)
     buffer = data.dynamics_windows(cfg.batch_size - replay_batch, split="train", **windows)
     buffer.set_rng(generator)
