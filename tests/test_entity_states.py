@@ -280,6 +280,18 @@ def test_the_world_model_trains_and_is_scored_on_action_replay_only_if_encoded_l
         open_tokens_like(alone, root, name, read_json(root / "slots" / name / SLOT_CARD), "dynamics.action_replay")
 
 
+def test_a_share_of_action_replay_outside_0_1_is_refused_before_training(entity_dataset, replay_dataset, tmp_path):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.train.world_model_stage import train_dynamics
+
+    root, name = entity_dataset
+    replay = [f"dynamics.action_replay={replay_dataset}", "dynamics.action_replay_fraction=1.0"]
+    cfg = composed("train", ["stage=dynamics", f"data={root}", f"slots={name}", "dynamics.window=12", *replay])
+    with pytest.raises(ValueError, match=r"a share of each batch in \(0, 1\)"):
+        train_dynamics(cfg, tmp_path)
+    assert not list(tmp_path.iterdir()), "nothing written"
+
+
 def tiny_state_worlddp(task: str, encoder: EntityStateEncoder) -> HierarchicalPolicy:
     """Untrained, tiny models on entity tokens (9-d, a 16-wide CDiT)."""
     torch.manual_seed(0)

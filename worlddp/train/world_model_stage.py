@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.entity_states import open_tokens_like
+from worlddp.data.entity_states import is_entity_cache, open_tokens_like
 from worlddp.data.slots import SLOT_DIR, open_slots, run_slot_card
 from worlddp.data.windows import VAL_BATCHES, fixed_batches, window_predictions
 from worlddp.envs import get_task, keys
@@ -50,13 +50,18 @@ def finish_run(trainer: Trainer, cfg: DictConfig, out_dir: Path, stage: str, ext
 def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
     data, slot_card = open_slot_data(cfg)
     dyn = cfg.dynamics
+    replay = None
+    if dyn.get("action_replay") is not None:
+        if not is_entity_cache(slot_card) or not 0 < dyn.action_replay_fraction < 1:
+            raise ValueError(
+                f"dynamics.action_replay needs entity states (slots={cfg.slots}) and a share of each batch in (0, 1) "
+                f"(dynamics.action_replay_fraction={dyn.action_replay_fraction})"
+            )
+        replay = open_tokens_like(dyn.action_replay, cfg.data, cfg.slots, slot_card, "dynamics.action_replay")
     model = build_world_model(cfg, slot_card)
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
     windows = dict(n_frames=dyn.n_frames, window=dyn.window, stride=dyn.get("stride"))
-    replay = None
-    if dyn.get("action_replay") is not None:
-        replay = open_tokens_like(dyn.action_replay, cfg.data, cfg.slots, slot_card, "dynamics.action_replay")
     replay_batch = 0 if replay is None else round(cfg.batch_size * dyn.action_replay_fraction)
     buffer = data.dynamics_windows(cfg.batch_size - replay_batch, split="train", **windows)
     buffer.set_rng(generator)
