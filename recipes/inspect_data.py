@@ -35,6 +35,8 @@ def main(cfg: DictConfig) -> dict:
     touched = data.contact_frequency().tolist()
     for name, value in zip(spec.objects, touched):
         print(f"  gripper touches {name}: {100 * value:.1f} % of frames")
+    moved = data.cube_move_frequency(cfg.move_gap, cfg.move_threshold)
+    print(f"  a cube moves > {100 * cfg.move_threshold:.0f} cm in {100 * moved:.1f} % of {cfg.move_gap}-step moves")
     bar_chart(f"{data.task}: frames with gripper contact", list(spec.objects), touched).save(out / "contact.png")
     if rendition is None:
         print("  no rendition yet: run recipes/render.py for the frame grid")
@@ -53,7 +55,7 @@ def main(cfg: DictConfig) -> dict:
         )
         grid.save(out / "frames.png")
     print(f"wrote {out / 'contact.png'}" + ("" if rendition is None else f" and {out / 'frames.png'}"))
-    return {"counts": counts, "contact": dict(zip(spec.objects, touched))}
+    return {"counts": counts, "contact": dict(zip(spec.objects, touched)), "cube_moves": moved}
 
 
 if __name__ == "__main__":

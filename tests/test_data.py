@@ -265,7 +265,14 @@ def test_scene_play_data_touches_the_scene(tmp_path):
 
 def test_inspect_data_prints_counts_and_writes_its_pictures(tiny, tmp_path):
     result = subprocess.run(
-        [sys.executable, "recipes/inspect_data.py", f"data={tiny}", "rendition=64px-fast", f"hydra.run.dir={tmp_path}"],
+        [
+            sys.executable,
+            "recipes/inspect_data.py",
+            f"data={tiny}",
+            "rendition=64px-fast",
+            "move_gap=5",
+            f"hydra.run.dir={tmp_path}",
+        ],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -273,4 +280,9 @@ def test_inspect_data_prints_counts_and_writes_its_pictures(tiny, tmp_path):
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "train: 3 episodes, 60 frames" in result.stdout and "gripper touches cube" in result.stdout
+    assert "a cube moves > 5 cm in " in result.stdout and " % of 5-step moves" in result.stdout
+    data = PlayData(tiny)
+    assert data.cube_move_frequency(5, threshold=10.0) == 0.0 and data.cube_move_frequency(5, threshold=-1.0) == 1.0
+    with pytest.raises(ValueError, match="gap=20 must be in 1..19"):
+        data.cube_move_frequency(20, threshold=0.05)
     assert (tmp_path / "frames.png").stat().st_size > 1000 and (tmp_path / "contact.png").exists()

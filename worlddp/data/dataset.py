@@ -230,6 +230,17 @@ class PlayData:
         first = torch.randint(self.episode_len - length + 1, (count,), generator=generator)
         return (episode * self.episode_len + first)[:, None] + torch.arange(length)  # (count, length)
 
+    def cube_move_frequency(self, gap: int, threshold: float) -> float:
+        """Fraction of the ``gap``-step moves from steps 0, ``gap``, 2 ``gap``, ... of each episode in which
+        some cube moves more than ``threshold`` metres."""
+        if not 1 <= gap < self.episode_len:
+            raise ValueError(f"gap={gap} must be in 1..{self.episode_len - 1} (episodes of {self.episode_len} steps)")
+        cubes = self._columns.get(keys.CUBE_POS)[: len(self)]
+        cubes = cubes.reshape(len(self.episode_ids), self.episode_len, *cubes.shape[1:])  # (episodes, L, cubes, 3)
+        ends = cubes[:, gap::gap]
+        starts = cubes[:, : ends.shape[1] * gap : gap]
+        return ((ends - starts).norm(dim=-1) > threshold).any(-1).float().mean().item()
+
     def contact_frequency(self) -> torch.Tensor:
         """(num_objects,) fraction of stored frames in which the gripper touches each object."""
         return self._columns.get(keys.CONTACT)[: len(self)].float().mean(0)
