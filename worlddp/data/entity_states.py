@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR, open_slots
-from worlddp.data.storage import DatasetMismatch, DerivedColumns, dataset_identity
+from worlddp.data.storage import DatasetMismatch, DerivedColumns, dataset_identity, read_json
 from worlddp.envs import get_task, keys
 from worlddp.envs.entities import ENTITY_WIDTH, EntityLayout, entity_features
 from worlddp.modules.oce import SLOTS
@@ -89,13 +89,13 @@ STATS_ROWS = 200_000  # frames the normalisation is computed from (evenly spaced
 def _borrowed_normalisation(like: Path, task: str, entities: tuple[str, ...]) -> tuple[str, dict]:
     """(name, source) of the entity cache ``like`` (DIR/slots/entities-...) of another dataset, whose
     normalisation a cache of ``task`` borrows."""
-    card_path = like / SLOT_CARD
-    if not card_path.is_file() or not is_entity_cache(json.loads(card_path.read_text())):
+    card = read_json(like / SLOT_CARD) if (like / SLOT_CARD).is_file() else None
+    if card is None or not is_entity_cache(card):
         raise FileNotFoundError(
             f"like={like} is not an entity-state cache: pass DIR/slots/entities-... of a dataset encoded with "
             "recipes/encode.py states=entities"
         )
-    source = json.loads(card_path.read_text())["source"]
+    source = card["source"]
     if source["dataset"]["task"] != task or tuple(source["entities"]) != entities:
         raise DatasetMismatch(
             f"like={like} holds {source['dataset']['task']} tokens of {source['entities']}, not {task}'s "
@@ -163,14 +163,16 @@ def open_tokens_like(root: str | Path, play: str | Path, name: str, slot_card: d
     cache ``name`` of dataset ``play`` (card ``slot_card``): its own, or borrowed with
     ``encode_entity_states(like=...)``, so that a model trained on ``play`` reads it the same way;
     ``made_for`` names the setting in errors."""
+    if not is_entity_cache(slot_card):
+        raise ValueError(f"{made_for}={root} is read as entity tokens: the model must be trained on entity states")
     data = PlayData(root)
-    made_from = slot_card["source"].get("dataset")
+    made_from = slot_card["source"]["dataset"]
     if data.task != made_from["task"]:
         raise ValueError(
             f"{made_for}={root} holds {data.task} play, not {made_from['task']}: pass a {made_from['task']} dataset"
         )
     card_path = Path(root) / SLOT_DIR / name / SLOT_CARD
-    source = json.loads(card_path.read_text())["source"] if card_path.is_file() else {}
+    source = read_json(card_path)["source"] if card_path.is_file() else {}
     if made_from not in (source.get("dataset"), source.get("normalised_like")):
         raise DatasetMismatch(
             f"{made_for}={root} has no state cache {name} encoded like {play}'s, which the model trained on: make "

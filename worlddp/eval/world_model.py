@@ -66,8 +66,6 @@ def evaluate_world_model(
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     oce_cfg, oce = (None, None) if is_entity_cache(slot_card) else load_oce_run(slot_card["source"]["run"])[:2]
     if data_dir is not None:
-        if oce is not None:
-            raise ValueError("data= evaluates on another dataset's entity tokens: the run must be on entity states")
         data = open_tokens_like(data_dir, cfg.data, cfg.slots, slot_card, "data")
     else:
         data = PlayData(cfg.data, rendition=None if oce_cfg is None else oce_cfg.rendition)

@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.entity_states import is_entity_cache, open_tokens_like
+from worlddp.data.entity_states import open_tokens_like
 from worlddp.data.slots import SLOT_DIR, open_slots, run_slot_card
 from worlddp.data.windows import VAL_BATCHES, fixed_batches, window_predictions
 from worlddp.envs import get_task, keys
@@ -52,9 +52,9 @@ def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
     dyn = cfg.dynamics
     replay = None
     if dyn.get("action_replay") is not None:
-        if not is_entity_cache(slot_card) or not 0 < dyn.action_replay_fraction < 1:
+        if not 0 < dyn.action_replay_fraction < 1:
             raise ValueError(
-                f"dynamics.action_replay needs entity states (slots={cfg.slots}) and a share of each batch in (0, 1) "
+                f"dynamics.action_replay needs a share of each batch in (0, 1) "
                 f"(dynamics.action_replay_fraction={dyn.action_replay_fraction})"
             )
         replay = open_tokens_like(dyn.action_replay, cfg.data, cfg.slots, slot_card, "dynamics.action_replay")
