@@ -13,6 +13,9 @@ runs: null            # row=...: the pipeline directory whose stage runs the row
 policy_run: null      # a stage=policy run of recipes/train.py (dp40 or dp100: the run carries its horizon)
 dynamics_run: null    # worlddp, mpc: a stage=dynamics run on the same state cache; dinowm: on a patch cache; lewm: a stage=lewm run
 contact_run: null     # worlddp, mpc: a stage=contact run (null: no contact term, the "w/o CP" ablation)
+ensemble_runs: []     # worlddp, mpc: stage=dynamics runs trained on dynamics_run's latent actions
+                      # (dynamics.action_encoder_from=DYNAMICS_RUN, another train.seed): each imagined frame costs what
+                      # the least favourable CDiT predicts (needs planner.running_cost=true; not in the paper)
 subgoal_run: null     # hecrl: a stage=subgoals run on the policy's slot cache
 decoder_run: null     # worlddp, hecrl: a stage=pixel_decoder run on the policy's slot cache; the GIFs add its subgoal images
 suite: trajectory     # trajectory: the paper's protocol, frame -> the state trajectory_offset steps later in

@@ -42,6 +42,8 @@ dynamics:               # CDiT over slots (paper: depth 12, 4 heads, MLP ratio 2
   action_replay: null   # a dataset of play's actions replayed from other starts (recipes/collect.py oracle=replay),
                         # encoded like `slots` (recipes/encode.py like=): its windows join play's in every batch
   action_replay_fraction: 0.5  # ... as this fraction of each batch
+  action_encoder_from: null  # a stage=dynamics run on the same cache: start from its action encoder, frozen, and
+                        # train only a CDiT of this run's seed (an ensemble member: recipes/evaluate.py ensemble_runs=)
 
 action_encoder:         # paper: 5 -> 256, depth 3, 4 heads -> 32
   hidden: 256

@@ -292,6 +292,50 @@ def test_a_share_of_action_replay_outside_0_1_is_refused_before_training(entity_
     assert not list(tmp_path.iterdir()), "nothing written"
 
 
+def test_ensemble_members_train_on_the_world_models_frozen_latent_actions_and_others_are_refused(
+    entity_dataset, tmp_path
+):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.runs.loaders import load_world_model
+    from worlddp.train.world_model_stage import train_dynamics
+
+    root, name = entity_dataset
+    tiny = [
+        "batch_size=4",
+        "train.steps=2",
+        "train.eval_every=2",
+        "dynamics.depth=1",
+        "dynamics.hidden=16",
+        "action_encoder.hidden=16",
+        "action_encoder.depth=1",
+        "action_encoder.heads=2",
+    ]
+
+    def train(run: str, *overrides: str) -> None:
+        cfg = composed(
+            "train", ["stage=dynamics", f"data={root}", f"slots={name}", "dynamics.window=12", *tiny, *overrides]
+        )
+        torch.manual_seed(cfg.train.seed)
+        train_dynamics(cfg, tmp_path / run)
+
+    train("main")
+    train("member", f"dynamics.action_encoder_from={tmp_path / 'main'}", "train.seed=1")
+    train("stranger", "train.seed=1")
+    wm = load_world_model(tmp_path / "main", ensemble_runs=[tmp_path / "member"])
+    member = load_world_model(tmp_path / "member").model
+    for mine, theirs in zip(wm.model.encoder.state_dict().values(), member.encoder.state_dict().values()):
+        assert torch.equal(mine, theirs), "the member's action encoder is the world model's, untouched"
+    assert len(wm.members) == 1 and not torch.equal(
+        wm.members[0].state_dict()["embed.weight"],
+        wm.model.dynamics.state_dict()["embed.weight"],
+    ), "a CDiT of its own"
+    with pytest.raises(ValueError, match="dynamics.action_encoder_from=None, not on the latent actions"):
+        load_world_model(tmp_path / "main", ensemble_runs=[tmp_path / "stranger"])
+    with pytest.raises(ValueError, match="dynamics.window 12 there, 16 here"):
+        train("wide", f"dynamics.action_encoder_from={tmp_path / 'main'}", "dynamics.window=16")
+    assert not (tmp_path / "wide").exists(), "refused before anything was written"
+
+
 def tiny_state_worlddp(task: str, encoder: EntityStateEncoder) -> HierarchicalPolicy:
     """Untrained, tiny models on entity tokens (9-d, a 16-wide CDiT)."""
     torch.manual_seed(0)

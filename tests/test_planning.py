@@ -221,6 +221,38 @@ def test_running_cost_ranks_plans_by_every_imagined_frame_and_prefers_reaching_t
     assert (first - goal).pow(2).mean().item() < 0.01, first
 
 
+def test_an_ensemble_charges_each_frame_the_least_favourable_members_cost_and_the_planner_avoids_phantom_moves():
+    goal = torch.tensor([1.0])
+
+    def env(*member_effects, running_cost=True):
+        members = [ToyDynamics(1, 1, effect) for effect in member_effects]
+        return LatentEnv(ToyDynamics(1, 1, lambda a: a), 1, latent_dim=1, running_cost=running_cost, members=members)
+
+    def returns(latent_env):  # (jump, steady) of T = 2
+        jump, steady = torch.tensor([[[1.0], [0.0]]]), torch.tensor([[[0.5], [0.5]]])
+        out = ParticleFilterPlanner(latent_env, 2, 1, 2, 1).evaluate(toy_start(goal), torch.cat([jump, steady]))
+        return out[0].tolist()
+
+    def doubts_big_moves(a):
+        return a * (a.abs() <= 0.6)
+
+    # the world model alone: the jump is at the goal after one move (costs 0 + 0), the steady plan after two (0.25 + 0)
+    assert returns(env()) == pytest.approx([0.0, -0.25])
+    assert returns(env(lambda a: a)) == pytest.approx([0.0, -0.25]), "a member that agrees changes nothing"
+    # a member for which a move of 1 does nothing: the jump's first frame costs (1 - 0)^2 under it
+    assert returns(env(doubts_big_moves)) == pytest.approx([-1.0, -0.25])
+    torch.manual_seed(0)
+    out = ParticleFilterPlanner(env(doubts_big_moves), 2, 10, 200, 10, sigma=0.5)(toy_start(goal))
+    moves = out[PLAN].flatten()
+    assert moves.abs().max() <= 0.6 and moves.sum().item() == pytest.approx(1.0, abs=0.05), moves
+    assert "_start_history" not in out.keys()
+    with pytest.raises(ValueError, match="running_cost=true"):
+        env(lambda a: a, running_cost=False)
+    wide = ToyDynamics(2, 2, lambda a: a)
+    with pytest.raises(ValueError, match="members are trained on the world model's own cache"):
+        LatentEnv(ToyDynamics(1, 1, lambda a: a), 1, latent_dim=1, running_cost=True, members=[wide])
+
+
 def test_target_selection():
     start = torch.zeros(4, 8)[None].expand(2, 4, 8).clone()
     goal = start.clone()

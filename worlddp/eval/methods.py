@@ -110,7 +110,7 @@ DEFAULT_REPLAN_EVERY = 10  # worlddp: DP actions played before a new chunk towar
 def _world_model(cfg: DictConfig, contact: bool = True) -> TrainedWorldModel:
     if cfg.dynamics_run is None:
         raise ValueError(f"method={cfg.method.name} needs dynamics_run=RUN (a stage=dynamics or stage=lewm run)")
-    wm = load_world_model(cfg.dynamics_run, cfg.contact_run if contact else None)
+    wm = load_world_model(cfg.dynamics_run, cfg.contact_run if contact else None, cfg.ensemble_runs)
     _check_task(cfg.task, wm.task, "world model")
     return wm
 
@@ -207,6 +207,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
             "contact": wm.contact_head is not None,
             "object_states": wm.object_tokens,
             "latent_prior": planner_cfg.prior,
+            "ensemble_members": len(wm.members),
         }
     )
     return Method(

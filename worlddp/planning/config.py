@@ -4,6 +4,7 @@ env, the planner and its seeds from it."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 from omegaconf import DictConfig, OmegaConf
@@ -126,10 +127,12 @@ def make_latent_env(
     raw_actions: ActionEncoder | None = None,
     object_tokens: bool = True,
     prior: LatentPrior | None = None,
+    members: Sequence[CDiT] = (),
 ) -> LatentEnv:
     """The latent env with the object-centric cost (contact term only when a head is given); with
     ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps; with ``prior`` its
-    latent actions live in the prior's box (``TrainedWorldModel.latent_env`` passes one when ``cfg.prior``)."""
+    latent actions live in the prior's box (``TrainedWorldModel.latent_env`` passes one when ``cfg.prior``);
+    with ensemble ``members`` each imagined frame costs what the least favourable CDiT predicts."""
     cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan, cfg.lambda_motion)
     return LatentEnv(
         dynamics,
@@ -144,6 +147,7 @@ def make_latent_env(
         bf16=cfg.bf16,
         action_prior=prior,
         running_cost=cfg.running_cost,
+        members=members,
     )
 
 

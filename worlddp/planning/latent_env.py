@@ -11,10 +11,14 @@ them by the cost of their last state (``worlddp.planning.cost``); with the cost'
 penalty P (``lambda_motion``), r_t = C(s_{t-1}) - C(s_t) - P(s_{t-1}, s_t), so the ranking adds the
 moves' penalties to that cost. With ``running_cost`` (not in the paper) r_t = -C(s_t) (- P), so candidates
 are ranked by the cost summed over every imagined frame: a plan that lets a held object go and imagines
-taking it again later costs more than one that keeps it on its way.
+taking it again later costs more than one that keeps it on its way. With ensemble ``members`` (more CDiTs
+on the same latent actions; running cost only) each frame costs the largest cost that any of them
+predicts for its move from the same start.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 import torch.nn as nn
@@ -37,6 +41,7 @@ _PREV_COST = "_prev_cost"  # (1,): intermediate of a step, not kept
 _LATENT = "_latent_action"  # (A,): a raw chunk's latent action, intermediate of a step
 _BEFORE = "_before"  # (N, d): the frame a move starts from, intermediate of a step
 _PENALTY = "_motion_penalty"  # (1,): the move's unexplained-motion penalty, intermediate of a step
+_START = "_start_history"  # (H, N, d): the history a move starts from, intermediate of a step (ensembles)
 STATIC = (GOAL, TARGET_MASK, CONTACT_REF)
 
 
@@ -100,6 +105,21 @@ class _LastFrameCost(nn.Module):
         return self.cost(history[..., -1, :, :], contact_max, goal, target_mask, contact_ref)
 
 
+class _PessimisticCost(nn.Module):
+    """The cost of an imagined frame under the least favourable model of an ensemble: the larger of the cost
+    of the frame the env carries on (the main CDiT's) and that of each member's prediction of the same move
+    from the same start. A plan the members do not agree on pays for the disagreement."""
+
+    def __init__(self, cost: ObjectCentricCost, members: list[_DynamicsStep]):
+        super().__init__()
+        self.cost, self.members = cost, nn.ModuleList(members)
+
+    def forward(self, start, latent, history, contact_max, goal, target_mask, contact_ref) -> torch.Tensor:
+        frames = [history] + [member(start, latent) for member in self.members]  # each (..., H, N, d)
+        costs = [self.cost(f[..., -1, :, :], contact_max, goal, target_mask, contact_ref) for f in frames]
+        return torch.stack(costs).amax(0)  # (..., 1)
+
+
 def _cost_module(cost: ObjectCentricCost, out_key: str) -> TensorDictModule:
     return TensorDictModule(_LastFrameCost(cost), in_keys=[HISTORY, CONTACT_MAX, *STATIC], out_keys=[out_key])
 
@@ -152,6 +172,9 @@ class LatentEnv(ModelBasedEnvBase):
             then their box (``Bounded``) and the planners sample in units of their spread.
         running_cost: reward each step with minus the cost of its imagined frame, so that the return ranks
             candidates by the cost summed over all their frames (False: the paper's terminal cost).
+        members: more CDiTs trained on the same latent actions (``dynamics.action_encoder_from``): each
+            imagined frame then costs what the least favourable of them predicts for its move
+            (``_PessimisticCost``; with ``running_cost`` only, so that every frame's cost is ranked).
         device: where the env's specs live (default: the CDiT's device).
     """
 
@@ -169,6 +192,7 @@ class LatentEnv(ModelBasedEnvBase):
         bf16: bool = False,
         action_prior: LatentPrior | None = None,
         running_cost: bool = False,
+        members: Sequence[CDiT] = (),
         device=None,
     ):
         if not 1 <= history <= dynamics.cfg.max_context:
@@ -177,6 +201,19 @@ class LatentEnv(ModelBasedEnvBase):
             raise ValueError(
                 f"the CDiT has {dynamics.cfg.num_slots} slots but the task has {num_objects} objects (+ robot, "
                 "background)"
+            )
+        for member in members:
+            shape = (member.cfg.num_slots, member.cfg.slot_dim, member.cfg.latent_dim)
+            if shape != (dynamics.cfg.num_slots, dynamics.cfg.slot_dim, dynamics.cfg.latent_dim):
+                raise ValueError(
+                    f"an ensemble member's CDiT reads {shape} (slots, slot dim, latent action), the world model's "
+                    f"{(dynamics.cfg.num_slots, dynamics.cfg.slot_dim, dynamics.cfg.latent_dim)}: members are "
+                    "trained on the world model's own cache and latent actions"
+                )
+        if members and not running_cost:
+            raise ValueError(
+                "an ensemble's pessimistic cost is charged on every imagined frame: set planner.running_cost=true "
+                "(or pass no ensemble_runs)"
             )
         cost = cost if cost is not None else ObjectCentricCost()
         if cost.uses_motion and not object_tokens:
@@ -192,6 +229,8 @@ class LatentEnv(ModelBasedEnvBase):
                 TensorDictModule(_EncodeChunk(action_encoder, int(gap)), in_keys=["action"], out_keys=[_LATENT])
             )
             latent = _LATENT
+        if members:
+            steps.append(TensorDictModule(nn.Identity(), in_keys=[HISTORY], out_keys=[_START]))
         steps.append(
             TensorDictModule(
                 _DynamicsStep(dynamics, float(gap), compile, bf16), in_keys=[HISTORY, latent], out_keys=[HISTORY]
@@ -199,7 +238,13 @@ class LatentEnv(ModelBasedEnvBase):
         )
         if cost.uses_contact:
             steps.append(TensorDictModule(_ContactUpdate(cost), in_keys=[HISTORY, CONTACT_MAX], out_keys=[CONTACT_MAX]))
-        steps.append(_cost_module(cost, COST))
+        if members:
+            pessimistic = _PessimisticCost(cost, [_DynamicsStep(m, float(gap), compile, bf16) for m in members])
+            steps.append(
+                TensorDictModule(pessimistic, in_keys=[_START, latent, HISTORY, CONTACT_MAX, *STATIC], out_keys=[COST])
+            )
+        else:
+            steps.append(_cost_module(cost, COST))
         reward_in = [COST] if running_cost else [_PREV_COST, COST]
         if cost.uses_motion:
             steps.append(TensorDictModule(_MotionPenalty(cost), in_keys=[_BEFORE, HISTORY], out_keys=[_PENALTY]))

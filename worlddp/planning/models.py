@@ -1,6 +1,7 @@
 """``TrainedWorldModel``: a trained world model (action encoder + CDiT), its state encoder and, optionally,
 a contact head, with what the planners need of it (``worlddp.runs.loaders.load_world_model`` makes one):
-WorldDP's slot model, a patch-state model (DINO-WM, w/o OCE) or a LeWM run."""
+WorldDP's slot model, a patch-state model (DINO-WM, w/o OCE) or a LeWM run, and optionally more CDiTs trained
+on the same latent actions (an ensemble)."""
 
 from __future__ import annotations
 
@@ -44,6 +45,8 @@ class TrainedWorldModel:
     contact_head: ContactHead | None = None
     contact_input: Callable | None = None
     moves: dict = field(default_factory=dict)  # the training windows: window, n_frames, stride
+    members: list = field(default_factory=list)  # CDiTs of an ensemble on .model's latent actions (the planner's
+    #                                              cost is then the least favourable member's)
     _priors: dict = field(default_factory=dict, repr=False)  # gap -> LatentPrior, made once
 
     def check_time_scale(self, planner: PlannerConfig) -> None:
@@ -88,6 +91,7 @@ class TrainedWorldModel:
             raw_actions=self.model.encoder if raw_actions else None,
             object_tokens=self.object_tokens,
             prior=prior,
+            members=self.members,
         )
 
     def seeds(self, planner: PlannerConfig) -> KeypointSeeds | PlaySeeds | None:

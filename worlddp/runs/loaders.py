@@ -5,6 +5,7 @@ needs at run time: the state encoder of its state cache and the rendition the en
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -116,6 +117,35 @@ def load_entity_encoder(source: dict) -> EntityStateEncoder:
     return EntityStateEncoder(torch.tensor(source["mean"]), torch.tensor(source["scale"])).eval()
 
 
+def dynamics_windows(cfg: DictConfig) -> dict:
+    """The training windows of a ``stage=dynamics`` run's config: window, n_frames, stride."""
+    return {"window": cfg.dynamics.window, "n_frames": cfg.dynamics.n_frames, "stride": cfg.dynamics.get("stride")}
+
+
+def shared_action_encoder(cfg: DictConfig, source_run: str | Path) -> nn.Module:
+    """The action encoder of the ``stage=dynamics`` run ``source_run``, for a dynamics run of config ``cfg``
+    that trains a CDiT on its latent actions (an ensemble member): refused unless both read the same state
+    cache, through the same action-encoder architecture, on the same training windows."""
+    source = run_config(source_run, "dynamics")
+
+    def shared(c: DictConfig) -> dict:
+        windows = dynamics_windows(c)
+        return {"data": str(Path(c.data).resolve()), "slots": c.slots, "action_encoder": dict(c.action_encoder)} | {
+            f"dynamics.{k}": v for k, v in windows.items()
+        }
+
+    theirs, mine = shared(source), shared(cfg)
+    differ = [f"{k} {theirs[k]} there, {mine[k]} here" for k in theirs if theirs[k] != mine[k]]
+    if differ:
+        raise ValueError(
+            f"dynamics.action_encoder_from={source_run}: an ensemble member trains on the same data, slots, action "
+            f"encoder and windows as the run whose latent actions it reads, but {'; '.join(differ)}"
+        )
+    slot_card = run_slot_card(source)
+    _, model = load_run(source_run, lambda c: build_world_model(c, slot_card), "dynamics")
+    return model.encoder
+
+
 def contact_inputs(cfg: DictConfig, slot_card: dict):
     """(slots (B, N, d) -> contact-head input, its size) for ``contact.input``: flattened slots, or the
     mean over patches of the frozen OCE decoder's reconstruction from the slots (the paper's "mean of
@@ -150,24 +180,50 @@ def _load_lewm(run: str | Path, cfg) -> TrainedWorldModel:
     )
 
 
-def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = None) -> TrainedWorldModel:
+def load_ensemble_members(dynamics_run: str | Path, model: nn.Module, member_runs: Sequence) -> list[nn.Module]:
+    """The CDiTs of ``stage=dynamics`` runs trained on the latent actions of ``dynamics_run`` (whose world
+    model is ``model``): each with ``dynamics.action_encoder_from`` that run and its action encoder unchanged."""
+    members = []
+    for run in member_runs:
+        cfg = run_config(run, "dynamics")
+        source = cfg.dynamics.get("action_encoder_from")
+        if source is None or not same_path(source, dynamics_run):
+            raise ValueError(
+                f"ensemble run {run} was trained with dynamics.action_encoder_from={source}, not on the latent "
+                f"actions of {dynamics_run}: train it with recipes/train.py stage=dynamics "
+                f"dynamics.action_encoder_from={dynamics_run} (and another train.seed)"
+            )
+        _, member = load_run(run, lambda c: build_world_model(c, run_slot_card(c)), "dynamics")
+        mine, theirs = model.encoder.state_dict(), member.encoder.state_dict()
+        if any(not torch.equal(mine[k], theirs[k]) for k in mine):
+            raise ValueError(
+                f"ensemble run {run} holds another action encoder than {dynamics_run} (was that run trained again "
+                "since?): train the member again on its final checkpoint"
+            )
+        members.append(member.dynamics.requires_grad_(False))
+    return members
+
+
+def load_world_model(
+    dynamics_run: str | Path, contact_run: str | Path | None = None, ensemble_runs: Sequence = ()
+) -> TrainedWorldModel:
     """A ``stage=dynamics`` run (on a slot or patch cache) or a ``stage=lewm`` run and, optionally, a
-    ``stage=contact`` run on the same state cache."""
+    ``stage=contact`` run on the same state cache and the ``ensemble_runs`` whose CDiTs read its latent
+    actions (``load_ensemble_members``)."""
     dyn_cfg = run_config(dynamics_run, ("dynamics", "lewm"))
     if dyn_cfg.get("stage") == "lewm":
-        if contact_run is not None:
-            raise ValueError("a LeWM world model has no contact head: pass contact_run=null")
+        if contact_run is not None or ensemble_runs:
+            raise ValueError(
+                "a LeWM world model has no contact head or ensemble: pass contact_run=null ensemble_runs=[]"
+            )
         return _load_lewm(dynamics_run, dyn_cfg)
     slot_card = run_slot_card(dyn_cfg)
     _, model = load_run(dynamics_run, lambda c: build_world_model(c, slot_card), "dynamics")
     task = load_card(dyn_cfg.data)["task"]
     encoder, image_size, look = load_state_encoder(dyn_cfg.data, slot_card)
     episode_len = load_card(dyn_cfg.data)["collection"]["episode_len"]
-    moves = {
-        "window": min(dyn_cfg.dynamics.window, episode_len),
-        "n_frames": dyn_cfg.dynamics.n_frames,
-        "stride": dyn_cfg.dynamics.get("stride"),
-    }
+    moves = dynamics_windows(dyn_cfg)
+    moves["window"] = min(moves["window"], episode_len)
     out = TrainedWorldModel(
         task,
         Path(dyn_cfg.data),
@@ -179,6 +235,7 @@ def load_world_model(dynamics_run: str | Path, contact_run: str | Path | None = 
         look,
         not is_patch_cache(slot_card),
         moves=moves,
+        members=load_ensemble_members(dynamics_run, model, ensemble_runs),
     )
     if contact_run is not None:
         contact_cfg = run_config(contact_run, "contact")

@@ -19,7 +19,7 @@ from worlddp.eval.world_model import contact_aurocs, open_loop_errors
 from worlddp.modules.dynamics import contact_loss
 from worlddp.modules.oce import SLOTS
 from worlddp.runs.builders import build_contact_head, build_world_model
-from worlddp.runs.loaders import contact_inputs
+from worlddp.runs.loaders import contact_inputs, shared_action_encoder
 from worlddp.train.trainer import TrainConfig, Trainer, make_logger
 
 
@@ -59,6 +59,9 @@ def train_dynamics(cfg: DictConfig, out_dir: Path) -> dict:
             )
         replay = open_tokens_like(dyn.action_replay, cfg.data, cfg.slots, slot_card, "dynamics.action_replay")
     model = build_world_model(cfg, slot_card)
+    if dyn.get("action_encoder_from") is not None:  # an ensemble member: another run's latent actions, frozen
+        model.encoder.load_state_dict(shared_action_encoder(cfg, dyn.action_encoder_from).state_dict())
+        model.encoder.requires_grad_(False)
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
     windows = dict(n_frames=dyn.n_frames, window=dyn.window, stride=dyn.get("stride"))
