@@ -289,3 +289,30 @@ def test_action_replay_adds_its_collection_and_cache_before_the_world_model_that
     pixels = composed("pipeline", ["experiment=micro", "+experiment.action_replay=['episodes=2']"]).experiment
     with pytest.raises(ValueError, match="needs states: entities"):
         plan_stages(pixels, root)
+
+
+def test_an_ensemble_adds_member_trainings_on_the_world_models_encoder_and_worlddp_plans_with_them(tmp_path):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.pipeline.stages import plan_stages
+
+    members = "+experiment.ensemble=[['train.seed=1'],['train.seed=2']]"
+    plain = composed("pipeline", ["experiment=state-micro"]).experiment
+    exp = composed("pipeline", ["experiment=state-micro", members]).experiment
+    terminal = exp.copy()
+    for e in (plain, exp):
+        e.evaluate.append("planner.running_cost=true")
+    root = tmp_path / "run"
+    stages = {stage.name: stage for stage in plan_stages(exp, root)}
+    names, before = list(stages), [s.name for s in plan_stages(plain, root)]
+    at = names.index("policy") + 1
+    assert names[at : at + 2] == ["dynamics-member1", "dynamics-member2"]
+    assert names[:at] + names[at + 2 :] == before, "the rest of the plan unchanged"
+    member = stages["dynamics-member2"].overrides
+    assert member[-2:] == [f"dynamics.action_encoder_from={root / 'dynamics'}", "train.seed=2"]
+    assert member[:-2] == stages["dynamics"].overrides, "trained like the world model"
+    runs = f"ensemble_runs=[{root / 'dynamics-member1'},{root / 'dynamics-member2'}]"
+    worlddp = [s for s in stages.values() if "method=worlddp" in s.overrides]
+    assert worlddp and all(runs in s.overrides for s in worlddp)
+    assert not any(runs in s.overrides for s in stages.values() if "method=dp" in s.overrides)
+    with pytest.raises(ValueError, match="add planner.running_cost=true to experiment.evaluate"):
+        plan_stages(terminal, root)

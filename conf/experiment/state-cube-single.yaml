@@ -8,6 +8,10 @@ collect: [episodes=600, episode_len=200, workers=2]        # 120 000 frames of p
 # Play's recorded actions replayed from new starts (recipes/collect.py oracle=replay), half of each world-model batch:
 # the collection's overrides, e.g. [episodes=300, seed=1, workers=2]; [] for none.
 action_replay: []
+# More world models on the world model's latent actions (its action encoder frozen, a CDiT each), one list of
+# dynamics overrides per member, e.g. [[train.seed=1]]: WorldDP's imagined frames then cost the least favourable
+# member's prediction (recipes/evaluate.py ensemble_runs=); [] for none.
+ensemble: []
 render: []
 backbone: []
 oce: []

@@ -4,7 +4,8 @@ collect -> render -> features -> oce -> encode -> dynamics -> contact -> policy 
 evaluate (WorldDP with each planner, and DP) -> report; on the entity-state track (``states: entities``)
 encode writes entity tokens straight from the play data, with no render, features or oce stage (and, with
 ``action_replay``, collect-replay and encode-replay add play's actions replayed from new starts to the world
-model's data). An
+model's data; with ``ensemble``, dynamics-member1... train more CDiTs on the world model's latent actions,
+and WorldDP's evaluations plan with all of them). An
 experiment with a ``table`` section then trains the baselines and ablations (patch states, their world
 model, contact head and DP, DP100, HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows
 (``conf/row/``). Each stage runs its recipe as a user would, with ``hydra.run.dir`` under the pipeline's
@@ -135,6 +136,7 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
         Stage("dynamics", "train.py", ["stage=dynamics", *on_slots, *_replay_windows(exp, root), *exp.dynamics]),
         Stage("contact", "train.py", ["stage=contact", *on_slots, *exp.contact]),
         Stage("policy", "train.py", ["stage=policy", *on_slots, *exp.policy]),
+        *_member_stages(exp, root),
         Stage("evaluate_wm", "evaluate_wm.py", [trained("dynamics"), trained("contact"), *exp.evaluate_wm]),
     ]
     for task in [exp.task, *exp.also_evaluate]:
@@ -153,7 +155,14 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
                     Stage(
                         f"eval-{task}-{suite}-worlddp-{planner}",
                         "evaluate.py",
-                        [*common, "method=worlddp", f"planner={planner}", trained("dynamics"), trained("contact")],
+                        [
+                            *common,
+                            "method=worlddp",
+                            f"planner={planner}",
+                            trained("dynamics"),
+                            trained("contact"),
+                            *_ensemble_runs(exp, root),
+                        ],
                     )
                 )
             stages.append(Stage(f"eval-{task}-{suite}-dp", "evaluate.py", [*common, "method=dp"]))
@@ -197,6 +206,35 @@ def _row_stage(exp: DictConfig, root: Path, task: str, suite: str, row: str) -> 
     manifest = suite_manifest(root, task, suite)
     arguments = [f"task={task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate]
     return Stage(f"eval-{task}-{suite}-{row}", "evaluate.py", arguments)
+
+
+def _member_names(exp: DictConfig) -> list[str]:
+    return [f"dynamics-member{k}" for k in range(1, len(exp.get("ensemble") or []) + 1)]
+
+
+def _member_stages(exp: DictConfig, root: Path) -> list[Stage]:
+    """With ``experiment.ensemble`` (one list of overrides per member, e.g. ``[[train.seed=1]]``): a CDiT per
+    member, trained like the world model on its frozen action encoder (``dynamics.action_encoder_from``)."""
+    if exp.get("ensemble") and override_value(list(exp.evaluate), "planner.running_cost", "false") != "true":
+        raise ValueError(
+            "experiment.ensemble: the planner charges the members' pessimistic cost on every imagined frame; add "
+            "planner.running_cost=true to experiment.evaluate"
+        )
+    on_slots = [f"data={root / 'data'}", f"slots={SLOTS_PLACEHOLDER}"]
+    shared = [f"dynamics.action_encoder_from={root / 'dynamics'}"]
+    return [
+        Stage(
+            name,
+            "train.py",
+            ["stage=dynamics", *on_slots, *_replay_windows(exp, root), *exp.dynamics, *shared, *member],
+        )
+        for name, member in zip(_member_names(exp), exp.get("ensemble") or [])
+    ]
+
+
+def _ensemble_runs(exp: DictConfig, root: Path) -> list[str]:
+    names = _member_names(exp)
+    return [f"ensemble_runs=[{','.join(str(root / name) for name in names)}]"] if names else []
 
 
 def _replay_windows(exp: DictConfig, root: Path) -> list[str]:
@@ -275,7 +313,7 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
                 log(f"[{k}/{len(stages)}] {stage.name}: done before in {card['seconds']:.0f} s, skipped")
                 records.append({"stage": stage.name, "status": "skipped", "seconds": card["seconds"]})
                 continue
-            if stage.name in TRAINING and (run_dir / CHECKPOINT).exists():
+            if (stage.name in TRAINING or stage.name.startswith("dynamics-member")) and (run_dir / CHECKPOINT).exists():
                 command.insert(-1, "resume=true")  # an interrupted run continues from its checkpoint
             if device != "cpu" and stage.recipe in DEVICE_KEYS:
                 command.insert(-1, f"{DEVICE_KEYS[stage.recipe]}={device}")
