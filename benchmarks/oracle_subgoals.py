@@ -4,7 +4,7 @@ from the held-out play episode the suite's goal comes from (re-simulated from it
 goal itself until the budget ends.
 
     python benchmarks/oracle_subgoals.py --policy RUN/policy --dynamics RUN/dynamics --suite SUITE.json \
-        --out DIR [--contact RUN/contact] [--episodes 50] [--every 33] [--workers 2] [--no-grasp-correction] \
+        --out DIR [--contact RUN/contact] [--ensemble MEMBER ...] [--episodes 50] [--every 33] [--workers 2] [--no-grasp-correction] \
         [--planner planner=pf planner.optim_steps=10 planner.running_cost=true [planner.real_latents=true]]
 
 Two kinds of subgoals, each one evaluation written as DIR/KIND/metrics.json (as recipes/evaluate.py writes
@@ -233,6 +233,9 @@ def main() -> None:
     parser.add_argument("--policy", required=True)
     parser.add_argument("--dynamics", required=True)
     parser.add_argument("--contact", default=None, help="the contact run of the planner's cost (none: no contact term)")
+    parser.add_argument(
+        "--ensemble", nargs="*", default=[], help="ensemble_runs of the planner (pessimistic cost; running cost only)"
+    )
     parser.add_argument("--suite", required=True)
     parser.add_argument("--out", required=True)
     parser.add_argument("--episodes", type=int, default=50)
@@ -247,7 +250,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(1)
-    trained, wm = load_trained_policy(args.policy), load_world_model(args.dynamics, args.contact)
+    trained, wm = load_trained_policy(args.policy), load_world_model(args.dynamics, args.contact, args.ensemble)
     if trained.image_size is not None:
         raise SystemExit(f"{args.policy} is a pixel run: this benchmark reads subgoals from simulator states")
     suite = load_suite(args.suite, trained.task).head(args.episodes)
