@@ -4,7 +4,8 @@ from the held-out play episode the suite's goal comes from (re-simulated from it
 goal itself until the budget ends.
 
     python benchmarks/oracle_subgoals.py --policy RUN/policy --dynamics RUN/dynamics --suite SUITE.json \
-        --out DIR [--contact RUN/contact] [--ensemble MEMBER ...] [--episodes 50] [--every 33] [--workers 2] [--no-grasp-correction] \
+        --out DIR [--contact RUN/contact] [--ensemble MEMBER ...] [--episodes 50] [--every 33] [--workers 2] \
+        [--no-grasp-correction] \
         [--planner planner=pf planner.optim_steps=10 planner.running_cost=true [planner.real_latents=true]]
 
 Two kinds of subgoals, each one evaluation written as DIR/KIND/metrics.json (as recipes/evaluate.py writes
