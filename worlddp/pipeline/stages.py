@@ -133,7 +133,7 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
     stages = [
         Stage("collect", "collect.py", [f"task={exp.task}", f"out={data}", *exp.collect]),
         *_state_stages(exp, root),
-        Stage("dynamics", "train.py", ["stage=dynamics", *on_slots, *_replay_windows(exp, root), *exp.dynamics]),
+        Stage("dynamics", "train.py", _dynamics_arguments(exp, root)),
         Stage("contact", "train.py", ["stage=contact", *on_slots, *exp.contact]),
         Stage("policy", "train.py", ["stage=policy", *on_slots, *exp.policy]),
         *_member_stages(exp, root),
@@ -220,16 +220,17 @@ def _member_stages(exp: DictConfig, root: Path) -> list[Stage]:
             "experiment.ensemble: the planner charges the members' pessimistic cost on every imagined frame; add "
             "planner.running_cost=true to experiment.evaluate"
         )
-    on_slots = [f"data={root / 'data'}", f"slots={SLOTS_PLACEHOLDER}"]
-    shared = [f"dynamics.action_encoder_from={root / 'dynamics'}"]
+    shared = [*_dynamics_arguments(exp, root), f"dynamics.action_encoder_from={root / 'dynamics'}"]
     return [
-        Stage(
-            name,
-            "train.py",
-            ["stage=dynamics", *on_slots, *_replay_windows(exp, root), *exp.dynamics, *shared, *member],
-        )
+        Stage(name, "train.py", [*shared, *member])
         for name, member in zip(_member_names(exp), exp.get("ensemble") or [])
     ]
+
+
+def _dynamics_arguments(exp: DictConfig, root: Path) -> list[str]:
+    """The world model's training arguments (its ensemble members' too)."""
+    on_slots = [f"data={root / 'data'}", f"slots={SLOTS_PLACEHOLDER}"]
+    return ["stage=dynamics", *on_slots, *_replay_windows(exp, root), *exp.dynamics]
 
 
 def _ensemble_runs(exp: DictConfig, root: Path) -> list[str]:
