@@ -20,7 +20,7 @@ from tqdm import tqdm
 from worlddp.collectors import make_collector
 from worlddp.data import keys as dk
 from worlddp.data.play_env import PlayEnv
-from worlddp.data.play_policy import ORACLE_KINDS, REPLAY, ActionReplayPolicy, OraclePlayPolicy
+from worlddp.data.play_policy import ORACLE_KINDS, PLANNER, REPLAY, ActionReplayPolicy, OraclePlayPolicy
 from worlddp.data.storage import (
     CARD,
     STATES,
@@ -34,6 +34,7 @@ from worlddp.data.storage import (
 from worlddp.envs import keys
 from worlddp.envs.tasks import get_task
 
+PLAY_KINDS = (*ORACLE_KINDS, REPLAY, PLANNER)
 PADDING_ID_BASE = 2**40  # episode ids at or above this are padding and never stored
 _NOT_STORED = (dk.ORACLE_INFO, "done", "terminated", "truncated", "next", "collector")
 
@@ -49,17 +50,31 @@ class CollectionConfig:
     oracle: str = "plan"
     noise: float = 0.1
     replay_from: str | None = None  # oracle=replay: the play dataset whose recorded actions are replayed
+    starts_from: str | None = None  # a play dataset whose train frames start the episodes (None: OGBench's reset)
+    goal_offset: int = 100  # with starts_from: steps from a start frame to its goal frame
+    # oracle=planner: the world model that plans, {dynamics_run, contact_run, planner: PlannerConfig fields}
+    planner_from: dict | None = None
 
     def __post_init__(self):
         get_task(self.task)
         if self.episodes < 1 or self.episode_len < 2:
             raise ValueError(f"episodes={self.episodes} and episode_len={self.episode_len} must be >= 1 and >= 2")
-        if self.oracle not in (*ORACLE_KINDS, REPLAY):
-            raise ValueError(f"oracle={self.oracle!r} is not one of {(*ORACLE_KINDS, REPLAY)}")
+        if self.oracle not in PLAY_KINDS:
+            raise ValueError(f"oracle={self.oracle!r} is not one of {PLAY_KINDS}")
         if (self.oracle == REPLAY) != (self.replay_from is not None):
             raise ValueError(
                 f"oracle={self.oracle!r} with replay_from={self.replay_from!r}: oracle=replay needs "
                 "replay_from=PLAY_DIR (the dataset whose actions it replays), and only it takes one"
+            )
+        if (self.oracle == PLANNER) != (self.planner_from is not None):
+            raise ValueError(
+                f"oracle={self.oracle!r} with planner_from={self.planner_from!r}: oracle=planner needs "
+                "dynamics_run=RUN/dynamics (the world model whose plans it plays), and only it takes one"
+            )
+        if self.oracle == PLANNER and self.starts_from is None:
+            raise ValueError(
+                "oracle=planner plans from play frames towards the frames goal_offset steps later: pass "
+                "starts_from=PLAY_DIR (the world model's own play data)"
             )
         if not (math.isfinite(self.noise) and self.noise >= 0):
             raise ValueError(
@@ -151,11 +166,14 @@ def _worker_lists(ids: list[int], workers: int) -> list[list[int]]:
     return [lst + [next(pad) for _ in range(length - len(lst))] for lst in lists]
 
 
-def _make_collector(config: CollectionConfig, lists: list[list[int]], backend: str, options: dict | None):
-    env_fns = [partial(PlayEnv, config.task, lst, config.episode_len, config.seed) for lst in lists]
+def _make_collector(
+    config: CollectionConfig, lists: list[list[int]], backend: str, options: dict | None, policy_factory
+):
+    starts = dict(starts_from=config.starts_from, goal_offset=config.goal_offset)
+    env_fns = [partial(PlayEnv, config.task, lst, config.episode_len, config.seed, **starts) for lst in lists]
     if config.oracle == REPLAY:
         policy_factory = partial(ActionReplayPolicy, config.task, config.seed, config.replay_from)
-    else:
+    elif config.oracle != PLANNER:  # oracle=planner: collect() was given its factory
         policy_factory = partial(OraclePlayPolicy, config.task, config.seed, config.oracle, config.noise)
     return make_collector(
         env_fns,
@@ -175,18 +193,26 @@ def collect(
     progress: bool = True,
     backend: str = "process",
     options: dict | None = None,
+    policy_factory=None,
 ) -> dict:
     """Collect (or finish collecting) the play dataset of ``config`` into ``root`` with ``workers`` workers
-    of a ``worlddp.collectors`` backend (``options``: the backend's own); returns the card."""
+    of a ``worlddp.collectors`` backend (``options``: the backend's own); returns the card. ``oracle=planner``
+    needs the ``policy_factory`` that builds its planner in each worker."""
     if workers < 1:
         raise ValueError(f"workers={workers} must be at least 1")
+    if (config.oracle == PLANNER) != (policy_factory is not None):
+        raise ValueError(
+            f"oracle={config.oracle!r}: only oracle=planner takes a policy_factory, and it needs one, the world "
+            "model's planner built in each worker (worlddp.runs.loaders.planner_play_factory(config), as "
+            "recipes/collect.py does)"
+        )
     writer = PlayWriter(root, config)
     bar = tqdm(
         total=config.episodes, initial=writer.done, desc=f"collect {config.task}", unit="ep", disable=not progress
     )
     while ids := writer.pending():
         lists = _worker_lists(ids, min(workers, len(ids)))
-        collector = _make_collector(config, lists, backend, options)
+        collector = _make_collector(config, lists, backend, options, policy_factory)
         try:
             for batch in collector:
                 episodes = split_episodes(batch, config.episode_len)

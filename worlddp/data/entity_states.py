@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
 from worlddp.data.dataset import PlayData
@@ -42,11 +42,10 @@ def _groups(entity: str) -> list[list[int]]:
     return COLUMN_GROUPS["robot" if entity == "robot" else "cube" if entity.startswith("cube") else "other"]
 
 
-def stored_features(data: PlayData, layout: EntityLayout, rows: torch.Tensor) -> torch.Tensor:
-    """(R, E, ENTITY_WIDTH) raw entity features of stored frames ``rows``."""
-    frame = data.storage[rows]
+def frame_features(layout: EntityLayout, frame: TensorDictBase, is_scene: bool) -> torch.Tensor:
+    """(..., E, ENTITY_WIDTH) raw entity features of play rows ``frame`` (stored, or a ``PlayEnv``'s)."""
     scene = {}
-    if get_task(data.task).is_scene:
+    if is_scene:
         scene = {
             "button_states": frame[keys.BUTTON_STATES],
             "drawer_pos": frame[keys.DRAWER_POS],
@@ -63,6 +62,11 @@ def stored_features(data: PlayData, layout: EntityLayout, rows: torch.Tensor) ->
     )
 
 
+def stored_features(data: PlayData, layout: EntityLayout, rows: torch.Tensor) -> torch.Tensor:
+    """(R, E, ENTITY_WIDTH) raw entity features of stored frames ``rows``."""
+    return frame_features(layout, data.storage[rows], get_task(data.task).is_scene)
+
+
 def normalisation(features: torch.Tensor, entities: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
     """(mean, scale), each (E, ENTITY_WIDTH), of features (R, E, ENTITY_WIDTH): the column means, and per
     group of columns the root mean variance (1 where a column never changes)."""
@@ -74,7 +78,8 @@ def normalisation(features: torch.Tensor, entities: tuple[str, ...]) -> tuple[to
     return mean, torch.where(scale < MIN_SCALE, torch.ones_like(scale), scale)
 
 
-def _layout(task: str) -> EntityLayout:
+def task_layout(task: str) -> EntityLayout:
+    """The entity layout of ``task`` (from a compiled, never rendered simulator)."""
     spec = get_task(task)
     simulator = spec.make_simulator(image_size=64, look="fast")  # compiled, never rendered
     try:
@@ -118,7 +123,7 @@ def encode_entity_states(root: str | Path, progress: bool = True, like: str | Pa
             f"{root} is not completely collected ({data.card['counts'].get('episodes')} of "
             f"{data.card['collection']['episodes']} episodes): finish recipes/collect.py first (it resumes)"
         )
-    layout = _layout(data.task)
+    layout = task_layout(data.task)
     length = data.episode_len
     dataset = dataset_identity(data.card)
     if like is None:

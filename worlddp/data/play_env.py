@@ -2,9 +2,10 @@
 
 Each reset starts the next episode id of the env's list with OGBench's own data-collection
 randomisation, seeded by (seed, task, episode id) so that an episode is the same whichever worker runs it
-and however often. The action has two entries: the 5-D arm ``action`` and ``retarget``, the play
-policy's signal that its sub-task ended; the env then draws the next sub-task target, as OGBench's play
-generator does after ``agent.done``.
+and however often; with ``starts_from`` the arm and objects are then put where a frame of that play
+dataset had them (``worlddp.data.play_starts``). The action has two entries: the 5-D arm ``action`` and
+``retarget``, the play policy's signal that its sub-task ended; the env then draws the next sub-task
+target, as OGBench's play generator does after ``agent.done``.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from worlddp.data import keys as dk
+from worlddp.data.play_starts import PlayFrameStarts
 from worlddp.envs import keys
 from worlddp.envs.tasks import get_task
 
@@ -88,9 +90,20 @@ class PlayEnv(EnvBase):
         episode_ids: the episodes this env runs, in order (negative ids are throwaway padding).
         episode_len: steps per episode (truncation).
         seed: the collection seed.
+        starts_from: a play dataset whose train frames start the episodes (None: OGBench's reset).
+        goal_offset: with ``starts_from``, steps from a start frame to its goal frame (the frames drawn
+            leave room for it).
     """
 
-    def __init__(self, task: str, episode_ids: Sequence[int], episode_len: int, seed: int):
+    def __init__(
+        self,
+        task: str,
+        episode_ids: Sequence[int],
+        episode_len: int,
+        seed: int,
+        starts_from: str | None = None,
+        goal_offset: int = 100,
+    ):
         super().__init__(device="cpu", batch_size=())
         self.task_spec = get_task(task)
         self.sim = self.task_spec.make_simulator(image_size=64, look="fast", mode="data_collection")
@@ -99,6 +112,7 @@ class PlayEnv(EnvBase):
         self.seed_ = int(seed)
         self._cursor = 0
         self._oracle_layout = oracle_layout(self.sim.num_cubes, self.sim.is_scene)
+        self._starts = None if starts_from is None else PlayFrameStarts(starts_from, task, seed, goal_offset)
         self._make_specs()
 
     # ---------------------------------------------------------------------------------------- specs
@@ -165,6 +179,8 @@ class PlayEnv(EnvBase):
         low, high = self.task_spec.play_stack_prob
         self._p_stack = float(rng.uniform(low, high))
         self.sim.play_reset(rng)
+        if self._starts is not None:
+            self.sim.set_state(self._starts.start_state(self._episode_id))
         self._t, self._subtask_index = 0, 0
         td = self._observe()
         td.update(self.full_done_spec.zero())

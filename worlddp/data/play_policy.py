@@ -23,6 +23,7 @@ from worlddp.envs.tasks import get_task
 
 ORACLE_KINDS = ("plan", "markov")
 REPLAY = "replay"  # the play kind of ``ActionReplayPolicy``
+PLANNER = "planner"  # the play kind of ``worlddp.policy.plan_play.PlannerPlayPolicy`` (a world model's plans)
 MARKOV_MIN_NORM = 0.4  # OGBench's noisy-dataset setting
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -13,8 +14,9 @@ import torch.nn as nn
 from omegaconf import DictConfig
 
 from worlddp.data.dataset import PlayData
-from worlddp.data.entity_states import is_entity_cache
+from worlddp.data.entity_states import is_entity_cache, task_layout
 from worlddp.data.patch_states import is_patch_cache
+from worlddp.data.play_starts import PlayFrameStarts
 from worlddp.data.slots import run_slot_card
 from worlddp.data.storage import RENDITION_CARD, RENDITIONS, load_card, read_json
 from worlddp.envs import get_task
@@ -27,7 +29,9 @@ from worlddp.modules.state_encoders import (
     SlotEncoder,
 )
 from worlddp.modules.world_model import ReconstructionMean, flatten_slots
+from worlddp.planning import PlannerConfig, make_planner
 from worlddp.planning.models import TrainedWorldModel
+from worlddp.policy.plan_play import PlannerPlayPolicy
 from worlddp.policy.trained import TrainedPolicy
 from worlddp.runs.builders import (
     build_contact_head,
@@ -250,3 +254,52 @@ def load_world_model(
         _, head = load_run(contact_run, lambda c: build_contact_head(c, in_dim, num_objects), "contact")
         out.contact_head = head.requires_grad_(False)
     return out
+
+
+def load_planner_play_policy(
+    task: str,
+    seed: int,
+    starts_from: str,
+    goal_offset: int,
+    dynamics_run: str,
+    contact_run: str | None,
+    planner: dict,
+) -> PlannerPlayPolicy:
+    """The play policy of ``oracle=planner`` collection (``worlddp.policy.plan_play``): the world model of
+    ``dynamics_run`` (and ``contact_run``'s head) planning with the ``PlannerConfig`` fields ``planner``
+    from ``starts_from``'s train frames towards the frames ``goal_offset`` steps later."""
+    wm = load_world_model(dynamics_run, contact_run)
+    if wm.task != get_task(task).name:
+        raise ValueError(f"dynamics_run={dynamics_run} models {wm.task}, not {task}: pass a {task} world model")
+    if wm.slots is None or not is_entity_cache(wm.slot_card):
+        raise ValueError(
+            f"dynamics_run={dynamics_run} does not read entity tokens: oracle=planner plans from the simulator "
+            "state, on the entity-state track (a world model trained on slots=entities-...)"
+        )
+    cfg = PlannerConfig.from_config(planner)
+    starts = PlayFrameStarts(starts_from, task, seed, goal_offset)
+    return PlannerPlayPolicy(
+        make_planner(cfg, wm.latent_env(cfg)),
+        wm.latent_prior(cfg.gap),
+        wm.play_chunks(cfg.gap),
+        wm.state_encoder,
+        starts,
+        task_layout(task),
+        seeds=wm.seeds(cfg),
+        num_objects=len(get_task(task).objects),
+    )
+
+
+def planner_play_factory(config) -> partial:
+    """The picklable factory of an ``oracle=planner`` ``CollectionConfig``'s play policy (for ``collect``)."""
+    planner_from = config.planner_from
+    return partial(
+        load_planner_play_policy,
+        config.task,
+        config.seed,
+        config.starts_from,
+        config.goal_offset,
+        planner_from["dynamics_run"],
+        planner_from.get("contact_run"),
+        planner_from["planner"],
+    )
