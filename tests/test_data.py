@@ -110,6 +110,20 @@ def test_a_directory_of_another_config_is_refused_and_left_alone(tiny):
     assert (tiny / CARD).read_text() == card_before
 
 
+def test_a_card_written_before_a_collection_field_existed_resumes_with_its_default(tmp_path):
+    root = tmp_path / "ds"
+    collect(root, CollectionConfig("cube-single", episodes=2, episode_len=20), progress=False)
+    card = json.loads((root / CARD).read_text())
+    for field in ("starts_from", "goal_offset", "planner_from"):  # fields newer than the card
+        del card["collection"][field]
+    card["episode_ids"].pop()  # and one episode still to collect
+    (root / CARD).write_text(json.dumps(card))
+    with pytest.raises(DatasetMismatch, match="goal_offset: 100 there, 50 asked"):
+        collect(root, CollectionConfig("cube-single", episodes=2, episode_len=20, goal_offset=50), progress=False)
+    collect(root, CollectionConfig("cube-single", episodes=2, episode_len=20), progress=False)
+    assert len(load_card(root)["episode_ids"]) == 2
+
+
 def test_a_half_written_episode_is_dropped_and_written_again(tmp_path):
     root = tmp_path / "ds"
     collect(root, TINY, progress=False)

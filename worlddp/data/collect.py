@@ -9,7 +9,7 @@ extra work a pass needs to keep workers in step runs on throwaway padding ids.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from functools import partial
 from pathlib import Path
 
@@ -116,7 +116,10 @@ class PlayWriter:
         task = requested.pop("task")
         if (self.root / CARD).exists():
             card = load_card(self.root)
-            check_same_config({"task": card["task"], **card["collection"]}, {"task": task, **requested}, self.root)
+            # a field the card lacks was added since it was written: it was collected with that field's default
+            defaults = {f.name: f.default for f in fields(CollectionConfig)}
+            existing = defaults | {"task": card["task"], **card["collection"]}
+            check_same_config(existing, {"task": task, **requested}, self.root)
         else:
             self.root.mkdir(parents=True, exist_ok=True)
             card = new_card(task, requested)
