@@ -54,6 +54,7 @@ from worlddp.envs.entities import EntityLayout, simulator_features
 from worlddp.envs.suites import load_suite
 from worlddp.eval.harness import Method, evaluate_method
 from worlddp.eval.methods import with_grasp_correction
+from worlddp.eval.phantoms import CARRIED, STILL
 from worlddp.eval.planning import plan_latent_distance
 from worlddp.pipeline.dry_run import composed
 from worlddp.planning import INIT_MEANS, PLAN, SUBGOALS, PlannerConfig, make_planner, planning_start, select_targets
@@ -64,7 +65,6 @@ from worlddp.policy.keys import STEP, SUBGOAL
 from worlddp.runs.loaders import load_trained_policy, load_world_model
 
 STEP_COUNT = "step_count"  # the env's StepCounter: steps taken in the episode
-CARRIED, STILL = 0.05, 0.01  # m: a cube moved more than CARRIED was carried; less than STILL, it stayed
 
 
 class TableSubgoals(TensorDictModuleBase):

@@ -16,8 +16,10 @@ from worlddp.data.entity_states import encode_entity_states, frame_features, tas
 from worlddp.data.play_starts import PlayFrameStarts
 from worlddp.data.storage import DatasetMismatch
 from worlddp.envs import keys
+from worlddp.eval.phantoms import phantom, plan_first_moves
 from worlddp.pipeline.dry_run import composed
-from worlddp.planning import PlannerConfig
+from worlddp.planning import PlannerConfig, planning_start, select_targets
+from worlddp.planning.latent_env import HISTORY
 from worlddp.runs.loaders import load_planner_play_policy, load_world_model, planner_play_factory
 from worlddp.train.world_model_stage import train_dynamics
 
@@ -145,3 +147,34 @@ def test_the_collect_recipe_builds_the_planner_from_its_overrides(world_model, t
     assert card["planner_from"]["dynamics_run"] == str(dynamics.resolve()) and card["starts_from"] == str(
         data.resolve()
     )
+
+
+def test_plan_first_moves_set_each_plans_imagined_cube_move_beside_the_recorded_one(world_model, tmp_path):
+    data, dynamics = world_model
+    config = planner_config(data, dynamics)
+    collect(tmp_path / "plans", config, progress=False, policy_factory=planner_play_factory(config))
+    plans, wm = PlayData(tmp_path / "plans"), load_world_model(dynamics)
+    moves = plan_first_moves(plans, wm)
+    span = GAP * HORIZON
+    per_episode = (EPISODE_LEN - GAP) // span + 1
+    assert moves.plan.tolist() == list(range(per_episode)) * len(plans.episode_ids)
+    first = moves.slot * EPISODE_LEN + moves.plan * span  # the rows the plans were made at
+    cube = plans.storage[first][keys.CUBE_POS], plans.storage[first + GAP][keys.CUBE_POS]  # (P, 1, 3) each
+    assert torch.allclose(moves.real, (cube[1] - cube[0]).norm(dim=-1)[:, 0], atol=1e-5)
+    assert torch.equal(moves.start_contact, plans.storage[first][keys.CONTACT].any(-1))
+    # the imagination is the planner's: one step of its latent env along the played chunk's latent
+    layout = task_layout("cube-single")
+    before = frame_features(layout, plans.storage[first], False)  # (P, E, 9)
+    tokens = wm.state_encoder(before)  # (P, N, d)
+    chunks = torch.stack(
+        [plans.episode_actions(int(s))[p * span : p * span + GAP] for s, p in zip(moves.slot, moves.plan)]
+    )
+    env = wm.latent_env(PlannerConfig(**TINY_PLANNER))
+    start = planning_start(tokens[:, None], tokens, *select_targets(tokens, tokens, "all", 1))
+    start.set("action", wm.model.encoder(chunks.float(), torch.full((len(chunks),), GAP)))
+    after = env.step(start)["next", HISTORY][:, -1] * wm.state_encoder.scale + wm.state_encoder.mean
+    imagined = (after[:, 2, :3] - before[:, 2, :3]).norm(dim=-1)  # cube-single's cube is entity 2
+    assert torch.allclose(moves.imagined, imagined, atol=1e-5)
+    assert phantom(torch.tensor([0.06, 0.06, 0.04]), torch.tensor([0.005, 0.02, 0.0])).tolist() == [True, False, False]
+    with pytest.raises(ValueError, match="not a world model's plans: collect one with"):
+        plan_first_moves(PlayData(data), wm)
