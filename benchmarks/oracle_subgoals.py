@@ -54,7 +54,7 @@ from worlddp.envs.entities import EntityLayout, simulator_features
 from worlddp.envs.suites import load_suite
 from worlddp.eval.harness import Method, evaluate_method
 from worlddp.eval.methods import with_grasp_correction
-from worlddp.eval.phantoms import CARRIED, STILL
+from worlddp.eval.phantoms import CARRIED, STILL, farthest_cube_move, phantom
 from worlddp.eval.planning import plan_latent_distance
 from worlddp.pipeline.dry_run import composed
 from worlddp.planning import INIT_MEANS, PLAN, SUBGOALS, PlannerConfig, make_planner, planning_start, select_targets
@@ -203,7 +203,7 @@ def cube_outcomes(start, imagined, real, goal, cubes: list[int]) -> dict:
     (T, N, 9) and played (T, N, 9), from start and goal features (N, 9)."""
 
     def farthest(a, b):  # (N, 9) twice -> the largest cube distance
-        return float((a[cubes, :3] - b[cubes, :3]).norm(dim=-1).max())
+        return float(farthest_cube_move(b[None], a[None], cubes)[0])
 
     return {
         "first_move_imagined": farthest(imagined[0], start),
@@ -306,14 +306,16 @@ def main() -> None:
         for start in ("contact", "free"):
             mine = [r for r in returns if starts[r["episode"]] == start]
             median = {key: statistics.median(r[key] for r in mine) for key in mine[0] if key != "episode"}
-            phantom = [r for r in mine if r["first_move_imagined"] > CARRIED and r["first_move_real"] < STILL]
-            touching = sum(r["first_chunk_touching_in_play"] for r in phantom)
+            carries = [
+                r for r in mine if phantom(torch.tensor(r["first_move_imagined"]), torch.tensor(r["first_move_real"]))
+            ]
+            touching = sum(r["first_chunk_touching_in_play"] for r in carries)
             outcome.append(
                 [
                     start,
                     f"{100 * median['first_move_imagined']:.1f} / {100 * median['first_move_real']:.1f}",
-                    f"{len(phantom)} of {len(mine)}",
-                    f"{touching} of {len(phantom)}",
+                    f"{len(carries)} of {len(mine)}",
+                    f"{touching} of {len(carries)}",
                     f"{100 * median['goal_distance_imagined']:.1f} / {100 * median['goal_distance_real']:.1f}",
                 ]
             )

@@ -9,9 +9,11 @@ from dataclasses import dataclass
 
 import torch
 
+from worlddp.data import keys as dk
 from worlddp.data.dataset import PlayData
-from worlddp.data.entity_states import stored_features, task_layout
+from worlddp.data.entity_states import frame_features, stored_features, task_layout
 from worlddp.envs import keys
+from worlddp.envs.tasks import get_task
 from worlddp.planning.models import TrainedWorldModel
 from worlddp.policy.grasp import graspable_entities
 
@@ -71,13 +73,14 @@ def plan_first_moves(data: PlayData, wm: TrainedWorldModel, split: str = "all", 
     slot = slots.repeat_interleave(per_episode)  # (P,)
     first = slot * data.episode_len + plan * span  # (P,) the row each plan was made at
     layout, cubes = task_layout(data.task), graspable_entities(data.task)
-    actions = torch.stack([data.episode_actions(int(s)) for s in slots]).flatten(0, 1)  # (S * L, 5)
-    local = torch.arange(len(slots)).repeat_interleave(per_episode) * data.episode_len + plan * span  # in actions
-    imagined, real = [], []
-    for rows, at in zip(first.split(batch), local.split(batch)):
-        before = stored_features(data, layout, rows)  # (B, E, 9)
+    is_scene = get_task(data.task).is_scene
+    imagined, real, start_contact = [], [], []
+    for rows in first.split(batch):
+        start = data.storage[rows]  # the frames the plans were made at
+        before = frame_features(layout, start, is_scene)  # (B, E, 9)
         after = stored_features(data, layout, rows + gap)
-        chunks = actions[at[:, None] + torch.arange(gap)].float()  # (B, gap, 5)
+        chunk_rows = (rows[:, None] + torch.arange(gap)).reshape(-1)  # (B * gap,) the first move's rows
+        chunks = data.storage[chunk_rows][dk.ACTION].reshape(len(rows), gap, -1).float()  # (B, gap, 5)
         latents = wm.model.encoder(chunks, torch.full((len(rows),), gap))  # (B, A)
         tokens = wm.state_encoder(before)[:, None]  # (B, 1, N, d)
         gaps = torch.full((len(rows), 1), float(gap))
@@ -85,5 +88,5 @@ def plan_first_moves(data: PlayData, wm: TrainedWorldModel, split: str = "all", 
         moved = moved * wm.state_encoder.scale + wm.state_encoder.mean  # back to entity features
         imagined.append(farthest_cube_move(before, moved, cubes))
         real.append(farthest_cube_move(before, after, cubes))
-    start_contact = data.storage[first][keys.CONTACT].reshape(len(first), -1).any(-1)
-    return PlanFirstMoves(slot, plan, start_contact, torch.cat(imagined), torch.cat(real))
+        start_contact.append(start[keys.CONTACT].reshape(len(rows), -1).any(-1))
+    return PlanFirstMoves(slot, plan, torch.cat(start_contact), torch.cat(imagined), torch.cat(real))
