@@ -37,12 +37,15 @@ from worlddp.envs.entities import (
     entity_features,
     simulator_features,
 )
+from worlddp.eval.diagnostics import episode_diagnostics
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 from worlddp.modules.dynamics import CDiT, CDiTConfig, ContactHead, ContactHeadConfig
 from worlddp.modules.oce import SLOTS
 from worlddp.modules.state_encoders import EntityStateEncoder
 from worlddp.modules.world_model import flatten_slots
 from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
+from worlddp.planning.grasp_goal import GRASP_CLOSURE, GraspGoal, is_grasp_plan
+from worlddp.planning.latent_env import GOAL as GOAL_SLOTS
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy import ChunkExecutor
 from worlddp.policy.hierarchical import (
@@ -52,7 +55,7 @@ from worlddp.policy.hierarchical import (
     SubgoalScheduler,
     scored_objects,
 )
-from worlddp.policy.keys import PLAN_SECONDS, SUBGOAL
+from worlddp.policy.keys import PLAN_SECONDS, SUBGOAL, TARGET
 from worlddp.runs.loaders import load_state_encoder
 
 
@@ -336,8 +339,9 @@ def test_ensemble_members_train_on_the_world_models_frozen_latent_actions_and_ot
     assert not (tmp_path / "wide").exists(), "refused before anything was written"
 
 
-def tiny_state_worlddp(task: str, encoder: EntityStateEncoder) -> HierarchicalPolicy:
-    """Untrained, tiny models on entity tokens (9-d, a 16-wide CDiT)."""
+def tiny_state_worlddp(task: str, encoder: EntityStateEncoder, **source_options) -> HierarchicalPolicy:
+    """Untrained, tiny models on entity tokens (9-d, a 16-wide CDiT); ``source_options`` go to
+    ``PlannedSubgoals``."""
     torch.manual_seed(0)
     n = len(get_task(task).entities)
     cdit = CDiT(
@@ -348,7 +352,7 @@ def tiny_state_worlddp(task: str, encoder: EntityStateEncoder) -> HierarchicalPo
     )
     planner = ParticleFilterPlanner(LatentEnv(cdit, n - 2, cost, latent_dim=4, gap=5), 2, 1, 8, 2)
     scheduler = SubgoalScheduler(
-        PlannedSubgoals(planner, DEFAULT_STAGES[task]), encoder, 3, scored=scored_objects(task)
+        PlannedSubgoals(planner, DEFAULT_STAGES[task], **source_options), encoder, 3, scored=scored_objects(task)
     )
     dp = DiffusionPolicy(
         DiffusionPolicyConfig(
@@ -399,6 +403,95 @@ def test_the_hierarchical_policy_on_entity_states_runs_in_a_collector():
     collector.shutdown()
     assert len(batches) == 2 and all(keys.PIXELS not in b.keys() for b in batches)
     assert [int(b[PLAN_SECONDS].gt(0).sum()) for b in batches] == [1, 1], "one plan of 2 x 3 steps per 6-step episode"
+
+
+def test_the_grasp_goal_puts_the_closed_gripper_at_rest_on_the_cube_and_leaves_every_other_token():
+    torch.manual_seed(0)
+    n = len(get_task("cube-triple").entities)  # robot, background, three cubes
+    mean, scale = torch.rand(n, ENTITY_WIDTH), torch.rand(n, ENTITY_WIDTH) + 0.5
+    raw = torch.rand(2, n, ENTITY_WIDTH)
+    tokens = (raw - mean) / scale
+    grasp = GraspGoal(mean, scale)(tokens, torch.tensor([0, 2]))
+    robot = (grasp * scale + mean)[:, 0]  # (2, 9) in metres
+    assert torch.allclose(robot[0, :3], raw[0, 2, :3]) and torch.allclose(robot[1, :3], raw[1, 4, :3])
+    assert torch.allclose(robot[:, 5], torch.full((2,), GRASP_CLOSURE)) and robot[:, 6:].abs().max() < 1e-6
+    assert torch.allclose(robot[:, 3:5], raw[:, 0, 3:5], atol=1e-6), "the yaw is kept"
+    assert torch.equal(grasp[:, 1:], tokens[:, 1:]), "background and cubes stay where they are"
+
+
+def _contact_from_closure(slots: torch.Tensor) -> torch.Tensor:
+    """A stand-in contact head: (..., N, 9) unit-normalised tokens -> (..., 1), the cube held iff the gripper
+    is closed past 0.3."""
+    return (slots[..., 0, 5:6] > 0.3).float()
+
+
+def test_grasp_first_plans_a_free_cube_towards_its_grasp_and_a_held_one_towards_the_goal(monkeypatch):
+    encoder = _unit_encoder("cube-single")
+    source = tiny_state_worlddp("cube-single", encoder, grasp_goal=GraspGoal(encoder.mean, encoder.scale))
+    source = source.scheduler.source
+    monkeypatch.setattr(source.planner.env.cost, "contact_probs", _contact_from_closure)
+    starts = []
+    source.planner.register_forward_pre_hook(lambda module, args: starts.append(args[0].clone()))
+    slots, goal = torch.zeros(2, 3, ENTITY_WIDTH), torch.zeros(2, 3, ENTITY_WIDTH)
+    slots[:, 2, :3] = torch.tensor([0.4, 0.1, 0.02])  # the cube; its goal is at the origin
+    slots[1, 0, :3], slots[1, 0, 5] = slots[1, 2, :3], GRASP_CLOSURE  # row 1: the gripper holds it
+    zeros = torch.zeros(2, dtype=torch.long)
+    _, masks, stages = source(slots, goal, zeros, torch.zeros(2, 3), torch.zeros(2, 3), zeros, torch.ones(2, 1))
+    planned_goal = starts[0][GOAL_SLOTS]
+    assert torch.allclose(planned_goal[0], GraspGoal(encoder.mean, encoder.scale)(slots[:1], zeros[:1])[0])
+    assert torch.equal(planned_goal[1], goal[1]), "a held cube is planned towards the goal"
+    assert masks.tolist() == [[1.0, 0.0, 1.0], [0.0, 0.0, 1.0]], "a grasp plan scores the robot and the cube"
+    assert stages.tolist() == [-1, 0], "a grasp plan leaves the stage to plan again"
+    assert is_grasp_plan(masks).tolist() == [True, False]
+
+
+def test_a_grasp_plan_ends_at_the_first_subgoal_after_which_the_cube_is_seen_held(monkeypatch):
+    encoder = _unit_encoder("cube-single")
+    policy = tiny_state_worlddp("cube-single", encoder, grasp_goal=GraspGoal(encoder.mean, encoder.scale))
+    held = [False]
+    monkeypatch.setattr(
+        policy.scheduler.source.planner.env.cost,
+        "contact_probs",
+        lambda slots: torch.full((*slots.shape[:-2], 1), float(held[0])),
+    )
+
+    def hold_after_step(step: int):
+        calls = []
+
+        def callback(env, td):
+            calls.append(None)
+            held[0] = len(calls) > step
+
+        return callback
+
+    plans, counted = [], []
+    for hold_after in (2, 99):  # the cube held from the observation after step 2, or never
+        held[0] = False
+        env = make_env("cube-single", seed=0, budget=9, render=False)
+        env.append_transform(policy.primer())
+        rollout = env.rollout(9, policy, callback=hold_after_step(hold_after))
+        planned = (rollout[PLAN_SECONDS].squeeze(-1) > 0).nonzero().flatten().tolist()
+        plans.append((planned, is_grasp_plan(rollout[TARGET][planned]).tolist()))
+        counted.append(episode_diagnostics(rollout, "cube-single")["grasp_plans"])
+        env.close()
+    assert plans[0] == ([0, 3], [True, False]), "held at step 3: the goal is planned for there"
+    assert plans[1] == ([0, 6], [True, True]), "never held: a grasp plan runs its two subgoals, then another"
+    assert counted == [1, 2], "the episode's diagnostics count its grasp plans"
+
+
+def test_grasp_first_is_refused_without_a_contact_term_and_with_the_image_target():
+    encoder = _unit_encoder("cube-single")
+    grasp = GraspGoal(encoder.mean, encoder.scale)
+    planner = tiny_state_worlddp("cube-single", encoder).scheduler.source.planner
+    with pytest.raises(ValueError, match="cannot run with the image target"):
+        PlannedSubgoals(planner, ["image"], grasp_goal=grasp)
+    n = len(get_task("cube-single").entities)
+    cdit = CDiT(
+        CDiTConfig(num_slots=n, slot_dim=ENTITY_WIDTH, latent_dim=4, depth=1, heads=2, max_context=1, hidden=16)
+    )
+    blind = ParticleFilterPlanner(LatentEnv(cdit, n - 2, ObjectCentricCost(), latent_dim=4, gap=5), 2, 1, 8, 2)
+    with pytest.raises(ValueError, match="give a contact run"):
+        PlannedSubgoals(blind, ["all"], grasp_goal=grasp)
 
 
 def test_the_report_puts_the_four_tasks_in_the_papers_layout_beside_its_numbers():

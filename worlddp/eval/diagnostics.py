@@ -27,7 +27,8 @@ import torch
 from tensordict import TensorDictBase
 
 from worlddp.envs import get_task, keys
-from worlddp.policy.keys import PLAN_RATIO, TRACKING
+from worlddp.planning.grasp_goal import is_grasp_plan
+from worlddp.policy.keys import PLAN_RATIO, PLAN_SECONDS, TARGET, TRACKING
 
 PLAN_RATIO_OK = 0.5
 TRACKING_RATIO_OK = 1.0
@@ -71,6 +72,9 @@ def episode_diagnostics(episode: TensorDictBase, task: str) -> dict:
     ratios = episode.get(PLAN_RATIO, None)
     if ratios is not None:
         out["plan_ratios"] = [round(r, 4) for r in ratios[ratios > 0].tolist()]
+    seconds, target = episode.get(PLAN_SECONDS, None), episode.get(TARGET, None)
+    if seconds is not None and target is not None:  # planned subgoals: which plans were grasp-first's
+        out["grasp_plans"] = int(is_grasp_plan(target[seconds.squeeze(-1) > 0]).sum())
     return out
 
 
@@ -108,6 +112,8 @@ def summarise_diagnostics(records: list[dict]) -> dict:
     plans = [p for r in records for p in r.get("plan_ratios", [])]
     out["median_tracking_ratio"] = statistics.median(tracking) if tracking else None
     out["median_plan_ratio"] = statistics.median(plans) if plans else None
+    if any("grasp_plans" in r for r in records):
+        out["grasp_plans"] = sum(r.get("grasp_plans", 0) for r in records)
     levels = [r["failure_level"] for r in records if r.get("failure_level")]
     out["failures"] = {level: levels.count(level) for level in sorted(set(levels))}
     return out

@@ -30,7 +30,9 @@ from worlddp.envs.suites import (
     load_suite,
 )
 from worlddp.eval.harness import Method
+from worlddp.modules.state_encoders import EntityStateEncoder
 from worlddp.planning import PlannerConfig, make_planner
+from worlddp.planning.grasp_goal import GraspGoal
 from worlddp.planning.models import TrainedWorldModel
 from worlddp.policy import ChunkExecutor, TrainedPolicy
 from worlddp.policy.grasp import GraspCorrected, GraspCorrection, GraspCorrectionConfig, graspable_entities
@@ -132,6 +134,19 @@ def _stages(cfg: DictConfig, wm: TrainedWorldModel) -> list:
     return list(cfg.stages) if cfg.stages is not None else DEFAULT_STAGES[cfg.task]
 
 
+def _grasp_goal(cfg: DictConfig, trained: TrainedPolicy) -> GraspGoal | None:
+    """``grasp_first``'s grasp states, on the entity-state track's cube tasks only (they need cube positions)."""
+    if not cfg.grasp_first:
+        return None
+    if not isinstance(trained.encoder, EntityStateEncoder):
+        raise ValueError(
+            "grasp_first=true reads cube positions from entity tokens: use an entity-state run (states=entities)"
+        )
+    if not all(name.startswith("cube") for name in get_task(cfg.task).objects):
+        raise ValueError(f"grasp_first=true plans grasps of cubes: task={cfg.task} has other objects (cube tasks only)")
+    return GraspGoal(trained.encoder.mean, trained.encoder.scale)
+
+
 def _label(cfg: DictConfig) -> dict:
     """The row's name in tables, when the config gives one (else ``report.method_label`` derives it)."""
     return {"label": cfg.label} if cfg.label else {}
@@ -179,6 +194,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
         len(get_task(cfg.task).objects),
         skip_placed=cfg.task == "cube-triple",
         leave_placed=cfg.leave_placed,
+        grasp_goal=_grasp_goal(cfg, trained),
     )
     replan_every = cfg.replan_every or min(DEFAULT_REPLAN_EVERY, trained.policy.cfg.horizon)
     executor = ChunkExecutor(
@@ -202,6 +218,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
             "replan_every": replan_every,
             "behind_ratio": cfg.behind_ratio,
             "leave_placed": cfg.leave_placed,
+            "grasp_first": cfg.grasp_first,
             "stages": stages,
             "policy_horizon": trained.policy.cfg.horizon,
             "contact": wm.contact_head is not None,

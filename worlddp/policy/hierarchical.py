@@ -7,7 +7,8 @@ goal slots (for the objects of the current stage) and keeps the best particle's 
 subgoals. Each subgoal is tracked by the diffusion-policy ``ChunkExecutor`` for ``steps_per_subgoal``
 env steps, then the next one; after the last, the next stage is planned from a fresh observation
 (cube-triple: one cube per stage; scene-composite: buttons, then drawer and window; the stages cycle, an MPC
-loop). All state lives in the tensordict (``primer()``), so the policy runs under ``env.rollout`` and
+loop). With grasp-first (entity-state cube tasks, not in the paper) a stage whose cube the contact head sees
+free is planned towards the cube's grasp first (``worlddp.planning.grasp_goal``). All state lives in the tensordict (``primer()``), so the policy runs under ``env.rollout`` and
 TorchRL collectors. The subgoal source is swappable: ``GeneratedSubgoals`` (a diffusion model proposing
 one subgoal at a time) is HECRL*.
 """
@@ -36,6 +37,7 @@ from worlddp.planning.cost import (
     most_changed_object,
     object_slot_cost,
 )
+from worlddp.planning.grasp_goal import HELD, GraspGoal, grasp_mask, is_grasp_plan
 from worlddp.planning.seeds import KeypointSeeds
 from worlddp.policy.executor import ChunkExecutor
 from worlddp.policy.flat import flat_reader, synced_clock, write_flat
@@ -126,6 +128,10 @@ class PlannedSubgoals(nn.Module):
         leave_placed: once the object the contact term asks to touch is placed, it asks for no contact
             at all (not in the paper, whose one-hot reference keeps rewarding contact with an object
             already at its goal, and so plans that push it off again or toggle a button back).
+        grasp_goal: grasp-first (not in the paper; ``worlddp.planning.grasp_goal``): where the contact head
+            sees the object to touch free, plan towards its grasp instead, the stage left to plan again; the
+            plan ends at the first subgoal after which the object is seen held (``ends_plan``). Needs the
+            contact term.
     """
 
     def __init__(
@@ -136,8 +142,16 @@ class PlannedSubgoals(nn.Module):
         num_objects: int | None = None,
         skip_placed: bool = False,
         leave_placed: bool = False,
+        grasp_goal: GraspGoal | None = None,
     ):
         super().__init__()
+        if grasp_goal is not None and not planner.env.cost.uses_contact:
+            raise ValueError(
+                "grasp-first sees a grasp through the contact head: give a contact run (contact_run=...) with "
+                "planner.lambda_plan > 0, or set grasp_first=false"
+            )
+        if grasp_goal is not None and "image" in stages:
+            raise ValueError("grasp-first plans grasps of object slots: it cannot run with the image target")
         if planner.env.observation_spec["slot_history"].shape[0] != 1:
             raise ValueError(
                 "the hierarchical policy plans from the current frame only: build the latent env with history=1"
@@ -146,6 +160,7 @@ class PlannedSubgoals(nn.Module):
             raise ValueError("stages must list at least one target")
         self.planner, self.seeds, self.stages, self.num_objects = planner, seeds, list(stages), num_objects
         self.horizon, self.skip_placed, self.leave_placed = planner.planning_horizon, skip_placed, leave_placed
+        self.grasp_goal = grasp_goal
 
     def _target(self, stage: int, chosen: int):
         target = self.stages[stage % len(self.stages)]
@@ -177,10 +192,32 @@ class PlannedSubgoals(nn.Module):
         mask, ref = torch.stack([t[0] for t in targets]), torch.stack([t[1] for t in targets])  # (R, N), (R, O)
         if self.leave_placed:
             ref = ref * ~placed_objects(slots, goal, start_distance)  # a placed reference object: no contact wanted
+        grasping = self._needs_grasp(slots, ref)  # (R,)
+        if grasping.any():
+            goal, mask = goal.clone(), mask.clone()
+            goal[grasping] = self.grasp_goal(slots[grasping], ref[grasping].argmax(-1))
+            mask[grasping] = grasp_mask(mask.shape[-1]).to(mask)
         start = planning_start(slots[:, None], goal, mask, ref)
         if self.seeds is not None:
             start.set(INIT_MEANS, self.seeds(ee_pos, slots))
-        return self.planner(start)[SUBGOALS], mask, stage
+        return self.planner(start)[SUBGOALS], mask, stage - grasping.long()  # a grasp plan leaves the stage to come
+
+    def _held(self, slots: torch.Tensor) -> torch.Tensor:
+        """(R, N, d) observed slots -> (R, O) bool: the objects the contact head sees held."""
+        return self.planner.env.cost.contact_probs(slots) > HELD
+
+    def _needs_grasp(self, slots: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+        """(R,) bool: grasp-first rows whose object to touch (``ref``, one-hot) is not held."""
+        if self.grasp_goal is None:
+            return torch.zeros(len(slots), dtype=torch.bool, device=slots.device)
+        return (ref > 0).any(-1) & ~(self._held(slots) & (ref > 0)).any(-1)
+
+    def ends_plan(self, slots: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """(R,) bool: rows whose grasp plan (``target`` masks (R, N)) is done, an object now seen held in
+        ``slots`` (R, N, d), so that the goal is planned for from this observation."""
+        if self.grasp_goal is None:
+            return torch.zeros(len(slots), dtype=torch.bool, device=slots.device)
+        return is_grasp_plan(target) & self._held(slots).any(-1)
 
 
 class GeneratedSubgoals(nn.Module):
@@ -340,6 +377,11 @@ class SubgoalScheduler(TensorDictModuleBase):
             if self.behind_ratio is not None:
                 behind = tracking[:, 0] > self.behind_ratio * tracking[:, 1]
                 index[ended & behind] = self.horizon  # replan from this observation
+            ends_plan = getattr(self.source, "ends_plan", None)
+            if ends_plan is not None:
+                done = torch.zeros_like(ended)
+                done[ended] = ends_plan(slots[ended], target[ended])
+                index[done] = self.horizon
         seconds, plan_ratio = (
             torch.zeros(len(init), 1, device=goal.device),
             torch.zeros(len(init), 1, device=goal.device),
@@ -359,9 +401,10 @@ class SubgoalScheduler(TensorDictModuleBase):
             if hasattr(self.encoder, "project"):  # states the encoder knows to be impossible are put right
                 planned[rows] = self.encoder.project(planned[rows])
             seconds[rows] = synced_clock(goal.device) - began
-            plan_ratio[rows] = imagined_over_observed(
+            ratio = imagined_over_observed(
                 planned[rows, -1], slots[rows], goal[rows], target[rows], start_distance[rows]
             )
+            plan_ratio[rows] = ratio.masked_fill(is_grasp_plan(target[rows])[:, None], 0.0)  # a grasp: no goal ratio
             plan_start[rows], index[rows], count[rows], stage[rows] = slots[rows], 0, 0, planned_stage.unsqueeze(-1) + 1
         current = planned[rows_all, index.squeeze(-1)]  # (B, N, d)
         new_subgoal = (
