@@ -30,7 +30,10 @@ evaluate_wm: []                                             # the planner's move
 # L = 10 (paper: 20) to fit the hour; no images, so no videos. The running cost (not in the paper; conf/planner/pf.yaml):
 # with the terminal cost the first subgoal often lets a cube that starts in the gripper go (README, "A cost on every
 # imagined frame": 36 % -> 48 % on the test suite, 34 % -> 48 % on a validation suite, same models).
-evaluate: [workers=2, videos=0, planner.optim_steps=10, planner.running_cost=true]
+# Grasp-first (not in the paper; conf/evaluate.yaml): from a start where the contact head sees the cube free, the first
+# plan is made towards its grasp, so that a carry the world model imagines costs instead of paying (README, "What has
+# been tried": 48 % -> 78 % on the validation suite, 48 % -> 70 % on the test suite, same models).
+evaluate: [workers=2, videos=0, planner.optim_steps=10, planner.running_cost=true, grasp_first=true]
 suites:
   trajectory: [episodes=50]                                 # the paper's protocol: the state 100 steps later in held-out play
 planners: [pf]                                              # WorldDP (PF); DP40 is always evaluated too
