@@ -8,9 +8,9 @@ subgoals. Each subgoal is tracked by the diffusion-policy ``ChunkExecutor`` for 
 env steps, then the next one; after the last, the next stage is planned from a fresh observation
 (cube-triple: one cube per stage; scene-composite: buttons, then drawer and window; the stages cycle, an MPC
 loop). With grasp-first (entity-state cube tasks, not in the paper) a stage whose cube the contact head sees
-free is planned towards the cube's grasp first (``worlddp.planning.grasp_goal``). All state lives in the tensordict (``primer()``), so the policy runs under ``env.rollout`` and
-TorchRL collectors. The subgoal source is swappable: ``GeneratedSubgoals`` (a diffusion model proposing
-one subgoal at a time) is HECRL*.
+free is planned towards the cube's grasp first (``worlddp.planning.grasp_goal``). All state lives in the
+tensordict (``primer()``), so the policy runs under ``env.rollout`` and TorchRL collectors. The subgoal
+source is swappable: ``GeneratedSubgoals`` (a diffusion model proposing one subgoal at a time) is HECRL*.
 """
 
 from __future__ import annotations
