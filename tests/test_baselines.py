@@ -123,7 +123,7 @@ def micro_table(micro_pipeline):
         timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    assert result.stdout.count("skipped") == 13 and "[20/20] lewm: done" in result.stdout
+    assert result.stdout.count("skipped") == 12 and "[19/19] lewm: done" in result.stdout
     return root
 
 

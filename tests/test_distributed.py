@@ -67,7 +67,7 @@ def test_two_ddp_ranks_train_like_one_process_with_the_same_global_batch(tiny_ru
 
 
 def test_a_killed_ddp_run_resumes_to_where_an_uninterrupted_run_ends(tiny_runs, tmp_path):
-    steps = 150
+    steps = 60  # checkpoints every 10: killed after the first, resumed for the rest
     args = [
         f"data={tiny_runs.data}",
         f"slots={tiny_runs.slots}",

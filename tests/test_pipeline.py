@@ -14,7 +14,7 @@ from .conftest import run_script
 def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(micro_pipeline, tmp_path):
     root, first = micro_pipeline
     assert first.returncode == 0, first.stderr[-3000:]
-    assert "[13/13] eval-cube-single-trajectory-dp: done" in first.stdout
+    assert "[12/12] eval-cube-single-trajectory-dp: done" in first.stdout
     expected = [
         "data/dataset.json",
         "data/renditions/32px-fast/rendition.json",
@@ -25,7 +25,6 @@ def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(micr
         "policy/last.pt",
         "evaluate_wm/rollout.png",
         "eval-cube-single-trajectory-worlddp-pf/metrics.json",
-        "eval-cube-single-trajectory-worlddp-cem/episode_000.gif",
         "eval-cube-single-trajectory-dp/results.md",
         "eval-cube-single-trajectory-dp/distance.png",
         "suites/cube-single-trajectory.json",
@@ -46,8 +45,8 @@ def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(micr
     for name, panels in (("worlddp-pf", 3), ("dp", 2)):  # camera | goal (| current subgoal as masks)
         with Image.open(root / f"eval-cube-single-trajectory-{name}" / "episode_000.gif") as gif:
             assert gif.n_frames == 5 and gif.size == (panels * 32 * 2, 32 * 2)
-    metrics = json.loads((root / "eval-cube-single-trajectory-worlddp-cem" / "metrics.json").read_text())
-    assert metrics["planner"] == "cem" and metrics["plans"] >= 1 and metrics["plan_seconds_median"] > 0
+    metrics = json.loads((root / "eval-cube-single-trajectory-worlddp-pf" / "metrics.json").read_text())
+    assert metrics["planner"] == "pf" and metrics["plans"] >= 1 and metrics["plan_seconds_median"] > 0
     assert metrics["suite_kind"] == "trajectory" and {"initial_distance", "final_distance", "tracking"} <= set(
         metrics["per_episode"][0]
     )
@@ -55,12 +54,12 @@ def test_micro_pipeline_writes_every_artifact_and_a_rerun_skips_every_stage(micr
     table = run_script("recipes/report.py", f"runs=[{root}]", f"hydra.run.dir={tmp_path / 'report'}")
     assert table.returncode == 0, table.stderr[-3000:]
     assert (
-        "WorldDP w/o PF (CEM)" in (tmp_path / "report" / "report.md").read_text()
+        "| WorldDP |" in (tmp_path / "report" / "report.md").read_text()
         and (tmp_path / "report" / "report.png").exists()
     )
     again = run_script("recipes/pipeline.py", "experiment=micro", f"hydra.run.dir={root}", timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
-    assert again.stdout.count("skipped") == 13 and "running" not in again.stdout
+    assert again.stdout.count("skipped") == 12 and "running" not in again.stdout
     changed = run_script(
         "recipes/pipeline.py",
         "experiment=micro",

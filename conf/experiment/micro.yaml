@@ -14,5 +14,5 @@ evaluate_wm: [planner_gap=3]                               # the planner's moves
 evaluate: [budget=10, videos=1, planner.num_candidates=8, planner.top_k=2, planner.optim_steps=1, planner.gap=3, steps_per_subgoal=4]
 suites:                                                     # name: recipes/make_suite.py overrides
   trajectory: [episodes=1, offset=20]
-planners: [pf, cem]
+planners: [pf]   # CEM by config: tests/test_planning.py (the plan recipe) and the wo_pf row (tests/test_baselines.py)
 also_evaluate: []
