@@ -22,7 +22,7 @@ ROBOT_SLOT, BACKGROUND_SLOT = 0, 1
 POSITION, CLOSURE, VELOCITY = slice(0, 3), 5, slice(6, 9)  # robot token columns (worlddp.envs.entities)
 CUBE_POSITION = slice(0, 3)
 GRASP_CLOSURE = 0.56  # gripper_state while it holds a cube: mean over the contact frames of state-cube-single's
-#                       play (std 0.02; the end effector is then within 5 mm of the cube's centre)
+#                       play (std 0.02; the end effector is then a median 5 mm from the cube's centre)
 HELD = 0.5  # contact probability above which an object counts as held
 
 
