@@ -161,9 +161,6 @@ def plan_returns(frames: OracleFrames, suite, wm, encoder, planner_cfg: PlannerC
     library_rows = play.chunk_rows(len(library), planner_cfg.gap, seed=PRIOR_SEED)  # (K, gap): where play made them
     cubes = graspable_entities(suite.task)
 
-    def world(tokens: torch.Tensor) -> torch.Tensor:  # normalised tokens (..., N, d) -> entity features
-        return tokens * encoder.scale + encoder.mean
-
     num_objects = len(get_task(suite.task).objects)
     rows = []
     for index in range(len(suite)):
@@ -188,8 +185,8 @@ def plan_returns(frames: OracleFrames, suite, wm, encoder, planner_cfg: PlannerC
         if planner_cfg.real_latents:  # the plan is real chunks: play them and compare with what was imagined
             chosen = prior.nearest(plan[0])[1]  # (T,) library indices
             real = frames.replay(frames.start_states[index], library[chosen])  # (T, E, 9)
-            imagined = world(out[SUBGOALS][0])  # (T, N, d) in world units
-            row |= cube_outcomes(world(slots[0]), imagined, real, world(goal[0]), cubes)
+            imagined = encoder.features(out[SUBGOALS][0])  # (T, N, d) in world units
+            row |= cube_outcomes(encoder.features(slots[0]), imagined, real, encoder.features(goal[0]), cubes)
             made = play.gather(library_rows[chosen[0]][[0, -1]])  # the first chunk's first and last frames in play
             row["first_chunk_touching_in_play"] = bool(made[keys.CONTACT][0].any())
             moved = made[keys.CUBE_POS][1] - made[keys.CUBE_POS][0]  # (cubes, 3)

@@ -42,7 +42,7 @@ def first_plans(cfg, episodes: range) -> list[tuple[torch.Tensor, torch.Tensor]]
         raise SystemExit("this diagnostic reads entity states: give a pipeline run of the entity-state track")
     budget = episode_budget(cfg, suite)
     policy = TensorDictSequential(EpisodeSeeding(cfg.seed), method.policy)
-    to_world = lambda tokens: tokens * encoder.scale + encoder.mean  # noqa: E731
+    to_world = encoder.features
     plans = []
     for index in episodes:
         env = _EnvFactory(method, suite, budget, index, len(suite), cfg.seed)()

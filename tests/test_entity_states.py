@@ -411,7 +411,7 @@ def test_the_grasp_goal_puts_the_closed_gripper_at_rest_on_the_cube_and_leaves_e
     mean, scale = torch.rand(n, ENTITY_WIDTH), torch.rand(n, ENTITY_WIDTH) + 0.5
     raw = torch.rand(2, n, ENTITY_WIDTH)
     tokens = (raw - mean) / scale
-    grasp = GraspGoal(mean, scale)(tokens, torch.tensor([0, 2]))
+    grasp = GraspGoal(EntityStateEncoder(mean, scale))(tokens, torch.tensor([0, 2]))
     robot = (grasp * scale + mean)[:, 0]  # (2, 9) in metres
     assert torch.allclose(robot[0, :3], raw[0, 2, :3]) and torch.allclose(robot[1, :3], raw[1, 4, :3])
     assert torch.allclose(robot[:, 5], torch.full((2,), GRASP_CLOSURE)) and robot[:, 6:].abs().max() < 1e-6
@@ -427,7 +427,7 @@ def _contact_from_closure(slots: torch.Tensor) -> torch.Tensor:
 
 def test_grasp_first_plans_a_free_cube_towards_its_grasp_and_a_held_one_towards_the_goal(monkeypatch):
     encoder = _unit_encoder("cube-single")
-    source = tiny_state_worlddp("cube-single", encoder, grasp_goal=GraspGoal(encoder.mean, encoder.scale))
+    source = tiny_state_worlddp("cube-single", encoder, grasp_goal=GraspGoal(encoder))
     source = source.scheduler.source
     monkeypatch.setattr(source.planner.env.cost, "contact_probs", _contact_from_closure)
     starts = []
@@ -438,7 +438,7 @@ def test_grasp_first_plans_a_free_cube_towards_its_grasp_and_a_held_one_towards_
     zeros = torch.zeros(2, dtype=torch.long)
     _, masks, stages = source(slots, goal, zeros, torch.zeros(2, 3), torch.zeros(2, 3), zeros, torch.ones(2, 1))
     planned_goal = starts[0][GOAL_SLOTS]
-    assert torch.allclose(planned_goal[0], GraspGoal(encoder.mean, encoder.scale)(slots[:1], zeros[:1])[0])
+    assert torch.allclose(planned_goal[0], GraspGoal(encoder)(slots[:1], zeros[:1])[0])
     assert torch.equal(planned_goal[1], goal[1]), "a held cube is planned towards the goal"
     assert masks.tolist() == [[1.0, 0.0, 1.0], [0.0, 0.0, 1.0]], "a grasp plan scores the robot and the cube"
     assert stages.tolist() == [-1, 0], "a grasp plan leaves the stage to plan again"
@@ -447,7 +447,7 @@ def test_grasp_first_plans_a_free_cube_towards_its_grasp_and_a_held_one_towards_
 
 def test_a_grasp_plan_ends_at_the_first_subgoal_after_which_the_cube_is_seen_held(monkeypatch):
     encoder = _unit_encoder("cube-single")
-    policy = tiny_state_worlddp("cube-single", encoder, grasp_goal=GraspGoal(encoder.mean, encoder.scale))
+    policy = tiny_state_worlddp("cube-single", encoder, grasp_goal=GraspGoal(encoder))
     held = [False]
     monkeypatch.setattr(
         policy.scheduler.source.planner.env.cost,
@@ -481,7 +481,7 @@ def test_a_grasp_plan_ends_at_the_first_subgoal_after_which_the_cube_is_seen_hel
 
 def test_grasp_first_is_refused_without_a_contact_term_and_with_the_image_target():
     encoder = _unit_encoder("cube-single")
-    grasp = GraspGoal(encoder.mean, encoder.scale)
+    grasp = GraspGoal(encoder)
     planner = tiny_state_worlddp("cube-single", encoder).scheduler.source.planner
     with pytest.raises(ValueError, match="cannot run with the image target"):
         PlannedSubgoals(planner, ["image"], grasp_goal=grasp)

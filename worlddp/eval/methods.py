@@ -144,7 +144,7 @@ def _grasp_goal(cfg: DictConfig, trained: TrainedPolicy) -> GraspGoal | None:
         )
     if not all(name.startswith("cube") for name in get_task(cfg.task).objects):
         raise ValueError(f"grasp_first=true plans grasps of cubes: task={cfg.task} has other objects (cube tasks only)")
-    return GraspGoal(trained.encoder.mean, trained.encoder.scale)
+    return GraspGoal(trained.encoder)
 
 
 def _label(cfg: DictConfig) -> dict:

@@ -85,7 +85,7 @@ def plan_first_moves(data: PlayData, wm: TrainedWorldModel, split: str = "all", 
         tokens = wm.state_encoder(before)[:, None]  # (B, 1, N, d)
         gaps = torch.full((len(rows), 1), float(gap))
         moved = wm.model.dynamics.rollout(tokens, latents[:, None], gaps)[:, 0]  # (B, N, d)
-        moved = moved * wm.state_encoder.scale + wm.state_encoder.mean  # back to entity features
+        moved = wm.state_encoder.features(moved)  # back to entity features
         imagined.append(farthest_cube_move(before, moved, cubes))
         real.append(farthest_cube_move(before, after, cubes))
         start_contact.append(start[keys.CONTACT].reshape(len(rows), -1).any(-1))

@@ -117,6 +117,10 @@ class EntityStateEncoder(nn.Module):
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         return (features.float() - self.mean) / self.scale
 
+    def features(self, tokens: torch.Tensor) -> torch.Tensor:
+        """The inverse of ``forward``: normalised tokens (..., E, 9) -> raw entity features (metres, ...)."""
+        return tokens * self.scale + self.mean
+
     def project(self, tokens: torch.Tensor) -> torch.Tensor:
         """Tokens (..., E, 9) a model predicted, with the columns that never change in the data (the ones left
         unscaled: the background, the padding) put back to their value, 0: a world model's imagination leaves

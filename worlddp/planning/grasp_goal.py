@@ -16,6 +16,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
+from worlddp.modules.state_encoders import EntityStateEncoder
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
 
 ROBOT_SLOT, BACKGROUND_SLOT = 0, 1
@@ -43,20 +44,19 @@ class GraspGoal(nn.Module):
     the end effector at the object's centre, the gripper closed on it and at rest.
 
     Args:
-        mean, scale: the token normalisation (``EntityStateEncoder``'s), (N, 9) each.
+        encoder: the ``EntityStateEncoder`` whose normalisation the tokens carry.
     """
 
-    def __init__(self, mean: torch.Tensor, scale: torch.Tensor):
+    def __init__(self, encoder: EntityStateEncoder):
         super().__init__()
-        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
-        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
+        self.encoder = encoder
 
     def forward(self, tokens: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
-        raw = tokens * self.scale + self.mean  # (R, N, 9) in metres
+        raw = self.encoder.features(tokens)  # (R, N, 9) in metres
         rows = torch.arange(len(tokens), device=tokens.device)
         robot = raw[:, ROBOT_SLOT].clone()  # (R, 9)
         robot[:, POSITION] = raw[rows, FIRST_OBJECT_SLOT + objects, CUBE_POSITION]
         robot[:, CLOSURE] = GRASP_CLOSURE
         robot[:, VELOCITY] = 0.0
         raw[:, ROBOT_SLOT] = robot
-        return (raw - self.mean) / self.scale
+        return self.encoder(raw)
