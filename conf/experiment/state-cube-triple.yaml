@@ -12,4 +12,5 @@ dynamics: [batch_size=64, threads=1, dynamics.window=100, dynamics.hidden=128, d
            action_encoder.depth=2, action_encoder.heads=2, train.steps=1500, train.lr=3e-4, train.final_lr=1e-7, train.eval_every=500]
 policy: [policy=dp40, policy.hidden=128, policy.depth=4, policy.dropout=0.0, batch_size=64, threads=1, train.steps=3000,
          train.lr=3e-3, train.final_lr=1e-6, train.weight_decay=1e-6, train.eval_every=1000]   # as state-cube-single's
-evaluate: [workers=2, videos=0, planner.optim_steps=5, planner.running_cost=true]  # L = 5 (paper: 10): 3x cube-single's steps
+# Grasp-first as in state-cube-single: each stage whose cube the contact head sees free first plans its grasp.
+evaluate: [workers=2, videos=0, planner.optim_steps=5, planner.running_cost=true, grasp_first=true]  # L = 5 (paper: 10): 3x cube-single's steps
