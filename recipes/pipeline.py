@@ -26,7 +26,7 @@ def main(cfg: DictConfig) -> None:
         dry_run(cfg.experiment)
         return
     root = Path(HydraConfig.get().runtime.output_dir)
-    run_pipeline(cfg.experiment, root, python=cfg.python, device=cfg.device)
+    run_pipeline(cfg.experiment, root, python=cfg.python, device=cfg.device, launch=cfg.launch)
     print(f"report: {write_pipeline_report(root, cfg.experiment.name)}")
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import torch
 
 import worlddp  # noqa: F401  (MUJOCO_GL before mujoco)
 from worlddp.envs import TASKS, make_env
+from worlddp.pipeline.launch import RecipeForkServer
 
 torch.set_num_threads(1)
 
@@ -41,9 +43,27 @@ def task_env(request):
 ROOT = Path(__file__).resolve().parents[1]
 
 
+RECIPE_SERVER = RecipeForkServer()  # its server starts with this worker's first recipe run
+
+
 def run_script(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    """A recipe (or script) of the repository run as a user would, from its root."""
-    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    """A recipe (or script) of the repository run as a user would, from its root: ``recipes/NAME.py ARGS``
+    as ``python -m worlddp.recipes.NAME ARGS`` forked from ``RECIPE_SERVER`` (which saves the 6 s of imports
+    of a fresh interpreter), any other script in a fresh interpreter."""
+    script, *rest = args
+    if not (script.startswith("recipes/") and script.endswith(".py")):
+        return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    with tempfile.TemporaryDirectory() as streams:
+        stdout, stderr = Path(streams) / "stdout", Path(streams) / "stderr"
+        process = RECIPE_SERVER.start(f"worlddp.recipes.{Path(script).stem}", rest, stdout, stderr, ROOT)
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            raise
+        return subprocess.CompletedProcess(
+            [sys.executable, *args], process.returncode, stdout.read_text(), stderr.read_text()
+        )
 
 
 @dataclass(frozen=True)
@@ -137,4 +157,6 @@ def tiny_runs(tmp_path_factory) -> TinyRuns:
 def micro_pipeline(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """(directory, result) of ``recipes/pipeline.py experiment=micro``, run once per session."""
     root = tmp_path_factory.mktemp("micro") / "run"
-    return root, run_script("recipes/pipeline.py", "experiment=micro", f"hydra.run.dir={root}", timeout=600)
+    return root, run_script(
+        "recipes/pipeline.py", "experiment=micro", "launch=forkserver", f"hydra.run.dir={root}", timeout=600
+    )

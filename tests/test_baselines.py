@@ -119,6 +119,7 @@ def micro_table(micro_pipeline):
         "recipes/pipeline.py",
         "experiment=micro-table",
         "experiment.table.rows=[]",
+        "launch=forkserver",
         f"hydra.run.dir={root}",
         timeout=600,
     )

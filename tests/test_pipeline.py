@@ -123,7 +123,9 @@ def test_the_device_goes_to_the_model_stages_and_not_into_their_settings(tmp_pat
 
 def test_the_entity_state_pipeline_renders_nothing_and_reports_worlddp_and_dp(tmp_path):
     root = tmp_path / "run"
-    result = run_script("recipes/pipeline.py", "experiment=state-micro", f"hydra.run.dir={root}", timeout=600)
+    result = run_script(
+        "recipes/pipeline.py", "experiment=state-micro", "launch=forkserver", f"hydra.run.dir={root}", timeout=600
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     stages = [line.split(": running")[0].split("] ")[1] for line in result.stdout.splitlines() if ": running" in line]
     assert stages == [
@@ -315,3 +317,30 @@ def test_an_ensemble_adds_member_trainings_on_the_world_models_encoder_and_world
     assert not any(runs in s.overrides for s in stages.values() if "method=dp" in s.overrides)
     with pytest.raises(ValueError, match="add planner.running_cost=true to experiment.evaluate"):
         plan_stages(terminal, root)
+
+
+def test_a_forked_recipe_run_has_its_own_arguments_directory_streams_and_exit_status(tmp_path):
+    from worlddp.pipeline.launch import RecipeForkServer
+
+    from .conftest import RECIPE_SERVER
+
+    assert isinstance(RECIPE_SERVER, RecipeForkServer)
+    (tmp_path / "good.json").write_text('{"a": [1, 2]}')
+    (tmp_path / "bad.json").write_text('{"a": ')
+    streams = [tmp_path / name for name in ("out1", "err1", "out2", "err2")]
+    good = RECIPE_SERVER.start("json.tool", ["--compact", "good.json"], streams[0], streams[1], tmp_path)
+    bad = RECIPE_SERVER.start("json.tool", ["bad.json"], streams[2], streams[3], tmp_path)
+    assert good.wait(60) == 0 and streams[0].read_text() == '{"a":[1,2]}\n'
+    assert bad.wait(60) != 0 and "Expecting value" in streams[3].read_text() and streams[2].read_text() == ""
+
+
+def test_a_launch_the_pipeline_cannot_honour_is_refused(tmp_path):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.pipeline.stages import run_pipeline
+
+    experiment = composed("pipeline", ["experiment=state-micro"]).experiment
+    with pytest.raises(ValueError, match=r"launch='spawn': choose from \('exec', 'forkserver'\)"):
+        run_pipeline(experiment, tmp_path / "run", launch="spawn")
+    with pytest.raises(ValueError, match="leave python=null"):
+        run_pipeline(experiment, tmp_path / "run", python="/usr/bin/python3", launch="forkserver")
+    assert not (tmp_path / "run").exists(), "refused before anything is written"

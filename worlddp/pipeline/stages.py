@@ -8,8 +8,9 @@ model's data; with ``ensemble``, dynamics-member1... train more CDiTs on the wor
 and WorldDP's evaluations plan with all of them). An
 experiment with a ``table`` section then trains the baselines and ablations (patch states, their world
 model, contact head and DP, DP100, HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows
-(``conf/row/``). Each stage runs its recipe as a user would, with ``hydra.run.dir`` under the pipeline's
-directory, and leaves ``stage.json`` with a hash of its settings (its own overrides and those of every
+(``conf/row/``). Each stage runs its recipe as a user would (``python -m worlddp.recipes.NAME``, in a fresh
+interpreter or forked from a server that imported the recipes once: ``worlddp.pipeline.launch``), with
+``hydra.run.dir`` under the pipeline's directory, and leaves ``stage.json`` with a hash of its settings (its own overrides and those of every
 stage before it) and its wall time. A stage whose ``stage.json`` has the same hash is skipped; an
 interrupted one is run again with the same arguments (the recipes resume: collection and renders by
 episode, training from ``last.pt``); one made with other settings is refused, so nothing already written
@@ -21,17 +22,19 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, NamedTuple
+from typing import NamedTuple
 
 from omegaconf import DictConfig
 
 from worlddp.data.slots import SLOT_CARD, SLOT_DIR
+from worlddp.pipeline.launch import LAUNCHES, ForkedRecipe, RecipeForkServer
 from worlddp.runs.reading import CHECKPOINT
 
 STAGE_CARD = "stage.json"
@@ -283,10 +286,17 @@ def stage_groups(exp: DictConfig, stages: list[Stage]) -> list[list[Stage]]:
     return [[s] for s in stages[:first]] + [stages[first : last + 1]] + [[s] for s in stages[last + 1 :]]
 
 
-def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=print, device: str = "cpu") -> list[dict]:
-    """Run (or skip) every stage, the models on ``device``; returns one record per stage with its status
-    and seconds."""
+def run_pipeline(
+    exp: DictConfig, root: Path, python: str | None = None, log=print, device: str = "cpu", launch: str = "exec"
+) -> list[dict]:
+    """Run (or skip) every stage, the models on ``device``, each started as ``launch`` says
+    (``worlddp.pipeline.launch``); returns one record per stage with its status and seconds."""
+    if launch not in LAUNCHES:
+        raise ValueError(f"launch={launch!r}: choose from {LAUNCHES}")
+    if launch == "forkserver" and python not in (None, sys.executable):
+        raise ValueError(f"launch=forkserver forks this interpreter, not python={python}: leave python=null")
     python = python or sys.executable
+    start = _exec if launch == "exec" else _forker(RecipeForkServer())
     root.mkdir(parents=True, exist_ok=True)
     stages = plan_stages(exp, root)
     digest, records, began, k = "", [], time.perf_counter(), 0
@@ -319,7 +329,7 @@ def run_pipeline(exp: DictConfig, root: Path, python: str | None = None, log=pri
             if device != "cpu" and stage.recipe in DEVICE_KEYS:
                 command.insert(-1, f"{DEVICE_KEYS[stage.recipe]}={device}")
             due.append((k, stage, command, digest))
-        records += _run_at_once(due, root, len(stages), began, log)
+        records += _run_at_once(due, root, len(stages), began, log, start)
     return records
 
 
@@ -328,27 +338,39 @@ class _Running(NamedTuple):
     stage: Stage
     command: list[str]
     digest: str
-    process: subprocess.Popen
-    stderr: IO[str]
+    process: subprocess.Popen | ForkedRecipe
+    stderr: Path
     start: float
 
 
-def _run_at_once(due: list[tuple], root: Path, total: int, began: float, log) -> list[dict]:
-    """Launch the ``due`` stages together, write the card of each as it succeeds, and once all have ended
-    raise for those that failed (what the others wrote is kept, so a rerun resumes from it). Returns their
-    records in the plan's order."""
+def _exec(command: list[str], stderr: Path) -> subprocess.Popen:
+    """A stage's ``command`` (``python -m module args``) in a fresh interpreter, its stdout discarded."""
+    with stderr.open("w") as stream:
+        return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stream)
+
+
+def _forker(server: RecipeForkServer):
+    """A stage's ``command`` forked from ``server`` (the same ``-m module args``), its stdout discarded."""
+    return lambda command, stderr: server.start(command[2], command[3:], None, stderr, Path.cwd())
+
+
+def _run_at_once(due: list[tuple], root: Path, total: int, began: float, log, start) -> list[dict]:
+    """Launch the ``due`` stages together (each with ``start``: ``_exec`` or ``_forker``'s), write the
+    card of each as it succeeds, and once all have ended raise for those that failed (what the others wrote
+    is kept, so a rerun resumes from it). Returns their records in the plan's order."""
     running = []
     for k, stage, command, digest in due:
         log(f"[{k}/{total}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
-        stderr = tempfile.TemporaryFile(mode="w+")
-        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, text=True)
+        handle, stderr = tempfile.mkstemp(prefix=f"{stage.name}-", suffix=".stderr")
+        os.close(handle)
+        stderr = Path(stderr)
+        process = start(command, stderr)
         running.append(_Running(k, stage, command, digest, process, stderr, time.perf_counter()))
     records, failures = {}, []
     for run in _as_they_finish(running):
         seconds = time.perf_counter() - run.start  # its own time: it has just ended
-        run.stderr.seek(0)
-        tail = run.stderr.read()[-3000:]
-        run.stderr.close()
+        tail = run.stderr.read_text()[-3000:]
+        run.stderr.unlink()
         if run.process.returncode != 0:
             failures.append(f"stage {run.stage.name} failed after {seconds:.0f} s: {' '.join(run.command)}\n{tail}")
             continue
