@@ -10,12 +10,12 @@ experiment with a ``table`` section then trains the baselines and ablations (pat
 model, contact head and DP, DP100, HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows
 (``conf/row/``). Each stage runs its recipe as a user would (``python -m worlddp.recipes.NAME``, in a fresh
 interpreter or forked from a server that imported the recipes once: ``worlddp.pipeline.launch``), with
-``hydra.run.dir`` under the pipeline's directory, and leaves ``stage.json`` with a hash of its settings (its own overrides and those of every
-stage before it) and its wall time. A stage whose ``stage.json`` has the same hash is skipped; an
-interrupted one is run again with the same arguments (the recipes resume: collection and renders by
-episode, training from ``last.pt``); one made with other settings is refused, so nothing already written
-is lost. ``device`` (where the models run) is not a setting: a pipeline begun on one device can be
-finished on another.
+``hydra.run.dir`` under the pipeline's directory, and leaves ``stage.json`` with a hash of its settings
+(its own overrides and those of every stage before it) and its wall time. A stage whose ``stage.json``
+has the same hash is skipped; an interrupted one is run again with the same arguments (the recipes
+resume: collection and renders by episode, training from ``last.pt``); one made with other settings is
+refused, so nothing already written is lost. ``device`` (where the models run) and ``launch`` are not
+settings: a pipeline begun on one device, or launched one way, can be finished on another.
 """
 
 from __future__ import annotations
