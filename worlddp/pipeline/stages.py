@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -358,28 +357,26 @@ def _run_at_once(due: list[tuple], root: Path, total: int, began: float, log, st
     """Launch the ``due`` stages together (each with ``start``: ``_exec`` or ``_forker``'s), write the
     card of each as it succeeds, and once all have ended raise for those that failed (what the others wrote
     is kept, so a rerun resumes from it). Returns their records in the plan's order."""
-    running = []
-    for k, stage, command, digest in due:
-        log(f"[{k}/{total}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
-        handle, stderr = tempfile.mkstemp(prefix=f"{stage.name}-", suffix=".stderr")
-        os.close(handle)
-        stderr = Path(stderr)
-        process = start(command, stderr)
-        running.append(_Running(k, stage, command, digest, process, stderr, time.perf_counter()))
-    records, failures = {}, []
-    for run in _as_they_finish(running):
-        seconds = time.perf_counter() - run.start  # its own time: it has just ended
-        tail = run.stderr.read_text()[-3000:]
-        run.stderr.unlink()
-        if run.process.returncode != 0:
-            failures.append(f"stage {run.stage.name} failed after {seconds:.0f} s: {' '.join(run.command)}\n{tail}")
-            continue
-        run_dir = root / run.stage.name
-        run_dir.mkdir(parents=True, exist_ok=True)
-        card = {"hash": run.digest, "seconds": seconds, "command": run.command}
-        (run_dir / STAGE_CARD).write_text(json.dumps(card, indent=1))
-        log(f"[{run.position}/{total}] {run.stage.name}: done in {seconds:.0f} s")
-        records[run.position] = {"stage": run.stage.name, "status": "ran", "seconds": seconds}
+    with tempfile.TemporaryDirectory(prefix="worlddp-stages-") as streams:  # their stderr, gone even on Ctrl-C
+        running = []
+        for k, stage, command, digest in due:
+            log(f"[{k}/{total}] {stage.name}: running ({time.perf_counter() - began:.0f} s into the pipeline)")
+            stderr = Path(streams) / f"{stage.name}.stderr"
+            process = start(command, stderr)
+            running.append(_Running(k, stage, command, digest, process, stderr, time.perf_counter()))
+        records, failures = {}, []
+        for run in _as_they_finish(running):
+            seconds = time.perf_counter() - run.start  # its own time: it has just ended
+            if run.process.returncode != 0:
+                tail = run.stderr.read_text()[-3000:]
+                failures.append(f"stage {run.stage.name} failed after {seconds:.0f} s: {' '.join(run.command)}\n{tail}")
+                continue
+            run_dir = root / run.stage.name
+            run_dir.mkdir(parents=True, exist_ok=True)
+            card = {"hash": run.digest, "seconds": seconds, "command": run.command}
+            (run_dir / STAGE_CARD).write_text(json.dumps(card, indent=1))
+            log(f"[{run.position}/{total}] {run.stage.name}: done in {seconds:.0f} s")
+            records[run.position] = {"stage": run.stage.name, "status": "ran", "seconds": seconds}
     if failures:
         raise RuntimeError("\n".join(failures))
     return [records[k] for k in sorted(records)]
