@@ -37,8 +37,9 @@ behind_ratio: 0.5     # worlddp: replan from the observation when a subgoal's tr
                       # this fraction of the move it asked for (null: never; the plan's subgoals run out first)
 leave_placed: false   # worlddp: once the object the contact term asks to touch is placed (within 0.1 of its start
                       # distance), ask for no contact instead (not in the paper: its reference keeps asking)
-grasp_first: false    # worlddp, entity-state cube tasks: from a start where the contact head sees the cube free, plan
-                      # towards its grasp first, the cube held where it lies (worlddp.planning.grasp_goal; not in the paper)
+grasp_first: false    # worlddp, entity states: from a start where the contact head sees the object free, plan towards
+                      # its grasp first (a cube held where it lies; the scene: a button's top or a handle reached),
+                      # every object where it is (worlddp.planning.grasp_goal; not in the paper)
 stages: null          # worlddp: per-stage cost targets (null: the task's, e.g. one cube at a time)
 replan_every: null    # DP actions played per chunk before resampling (null: worlddp 10, closed loop on each subgoal;
                       # dp and hecrl the whole chunk)

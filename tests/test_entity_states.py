@@ -44,7 +44,7 @@ from worlddp.modules.oce import SLOTS
 from worlddp.modules.state_encoders import EntityStateEncoder
 from worlddp.modules.world_model import flatten_slots
 from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
-from worlddp.planning.grasp_goal import GRASP_CLOSURE, GraspGoal, is_grasp_plan
+from worlddp.planning.grasp_goal import GRASP_CLOSURE, REACHES, GraspGoal, is_grasp_plan
 from worlddp.planning.latent_env import GOAL as GOAL_SLOTS
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy import ChunkExecutor
@@ -419,6 +419,53 @@ def test_the_grasp_goal_puts_the_closed_gripper_at_rest_on_the_cube_and_leaves_e
     assert torch.equal(grasp[:, 1:], tokens[:, 1:]), "background and cubes stay where they are"
 
 
+def test_the_scene_layout_places_each_button_top_and_handle_where_the_simulator_has_it():
+    import mujoco
+
+    spec = get_task("scene-direct")
+    sim = spec.make_simulator(image_size=64, look="fast")
+    try:
+        layout = EntityLayout.of(spec, sim)
+        assert layout.anchors[0] is None, "the scene's cube is reached at its centre"
+        sim.arrange(np.random.default_rng(0), np.array([[0.35, 0.0, 0.02]]), np.zeros(1), [0, 1], -0.12, 0.15)
+        mujoco.mj_forward(sim.model, sim.data)
+        points = layout.reach_points(simulator_features(layout, sim))  # (O, 3)
+        sites = ["btntop_0", "btntop_1", "drawer_handle_center", "window_handle_center"]
+        for i, site in enumerate(sites, start=1):
+            where = torch.tensor(sim.data.site(site).xpos, dtype=torch.float32)
+            assert torch.allclose(points[i, :2], where[:2], atol=1e-4), site  # buttons: their rest height
+            assert site.startswith("btntop") or torch.allclose(points[i], where, atol=1e-4), site
+        assert torch.allclose(points[0], torch.tensor([0.35, 0.0, 0.02]), atol=2e-3)
+        with pytest.raises(ValueError, match="EntityLayout.of"):
+            EntityLayout(spec.entities, cube_qpos=layout.cube_qpos).reach_points(simulator_features(layout, sim))
+    finally:
+        sim.close()
+
+
+def test_the_scene_grasp_goal_reaches_the_handle_turned_to_it_with_the_play_datas_closure():
+    task = "scene-direct"
+    encoder = _unit_encoder(task)
+    spec = get_task(task)
+    sim = spec.make_simulator(image_size=64, look="fast")
+    layout = EntityLayout.of(spec, sim)
+    sim.close()
+    raw = torch.zeros(2, len(spec.entities), ENTITY_WIDTH)
+    raw[:, 5, 0] = torch.tensor([-0.1, 0.0])  # the drawer's slide, open 10 cm in row 0
+    raw[:, 0, 3:5] = torch.tensor([math.sin(2.9), math.cos(2.9)])  # the gripper's yaw: 2.9 rad
+    drawer, button = spec.objects.index("drawer"), spec.objects.index("button_1")
+    goal = GraspGoal(encoder, layout)(raw.clone(), torch.tensor([drawer, button]))
+    robot = goal[:, 0]
+    handle = layout.reach_points(raw)[0, drawer] + torch.tensor(REACHES["drawer"].offset)
+    assert torch.allclose(robot[0, :3], handle) and robot[0, 5] == pytest.approx(REACHES["drawer"].closure)
+    assert torch.allclose(robot[0, 3:5], torch.tensor([math.sin(math.pi), math.cos(math.pi)]), atol=1e-6), (
+        "turned to the handle's yaw, the nearer half turn"
+    )
+    top = torch.tensor(layout.anchors[button].point) + torch.tensor(REACHES["button"].offset)
+    assert torch.allclose(robot[1, :3], top) and robot[1, 5] == pytest.approx(REACHES["button"].closure)
+    assert torch.allclose(robot[1, 3:5], raw[1, 0, 3:5]), "a button is pressed at any yaw"
+    assert torch.equal(goal[:, 1:], raw[:, 1:]), "every object stays where it is"
+
+
 def _contact_from_closure(slots: torch.Tensor) -> torch.Tensor:
     """A stand-in contact head: (..., N, 9) unit-normalised tokens -> (..., 1), the cube held iff the gripper
     is closed past 0.3."""
@@ -443,6 +490,26 @@ def test_grasp_first_plans_a_free_cube_towards_its_grasp_and_a_held_one_towards_
     assert masks.tolist() == [[1.0, 0.0, 1.0], [0.0, 0.0, 1.0]], "a grasp plan scores the robot and the cube"
     assert stages.tolist() == [-1, 0], "a grasp plan leaves the stage to plan again"
     assert is_grasp_plan(masks).tolist() == [True, False]
+
+
+def test_grasp_first_on_the_scene_plans_a_reach_to_the_object_that_differs_from_the_goal(monkeypatch):
+    task = "scene-direct"
+    spec, encoder = get_task(task), _unit_encoder(task)
+    sim = spec.make_simulator(image_size=64, look="fast")
+    layout = EntityLayout.of(spec, sim)
+    sim.close()
+    reach = GraspGoal(encoder, layout)
+    source = tiny_state_worlddp(task, encoder, grasp_goal=reach).scheduler.source
+    monkeypatch.setattr(source.planner.env.cost, "contact_probs", lambda slots: torch.zeros(*slots.shape[:-2], 5))
+    starts = []
+    source.planner.register_forward_pre_hook(lambda module, args: starts.append(args[0].clone()))
+    slots, goal = torch.zeros(1, len(spec.entities), ENTITY_WIDTH), torch.zeros(1, len(spec.entities), ENTITY_WIDTH)
+    window = spec.objects.index("window")
+    goal[0, 2 + window, 0] = 0.2  # the goal: the window open
+    zero, chosen = torch.zeros(1, dtype=torch.long), torch.tensor([window])
+    _, masks, _ = source(slots, goal, zero, torch.zeros(1, 3), torch.zeros(1, 3), chosen, torch.ones(1, 5))
+    assert torch.allclose(starts[0][GOAL_SLOTS], reach(slots, torch.tensor([window])))
+    assert is_grasp_plan(masks).tolist() == [True]
 
 
 def test_a_grasp_plan_ends_at_the_first_subgoal_after_which_the_cube_is_seen_held(monkeypatch):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
 import torch
 
 from worlddp.envs.tasks import BACKGROUND, ROBOT, TaskSpec
@@ -27,18 +28,68 @@ ENTITY_WIDTH = 9
 CUBE_SYMMETRY = 4  # quarter turns that leave a cube unchanged
 
 
+REACH_SITES = {"button": "btntop_{}", "drawer": "drawer_handle_center", "window": "window_handle_center"}
+SLIDE_JOINTS = {"drawer": "drawer_slide", "window": "window_slide"}
+
+
+@dataclass(frozen=True)
+class Anchor:
+    """Where the gripper acts on a scene object, in metres: ``point`` with the object at rest, moving by
+    ``axis`` per metre of the object's slide (zeros for a button)."""
+
+    point: tuple[float, float, float]
+    axis: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
 @dataclass(frozen=True)
 class EntityLayout:
-    """Where each entity's features come from in one task: the qpos address of each cube's free joint."""
+    """Where each entity's features come from in one task: the qpos address of each cube's free joint; and,
+    per object, where the gripper acts on it (``anchors``: None for a cube, whose position is its feature)."""
 
     entities: tuple[str, ...]
     cube_qpos: tuple[int, ...]
+    anchors: tuple[Anchor | None, ...] = ()
 
     @classmethod
     def of(cls, spec: TaskSpec, simulator) -> EntityLayout:
         model = simulator.model
         cubes = tuple(int(model.joint(f"object_joint_{i}").qposadr[0]) for i in range(simulator.num_cubes))
-        return cls(spec.entities, cubes)
+        return cls(spec.entities, cubes, scene_anchors(model, spec.entities[2:]))
+
+    def reach_points(self, raw: torch.Tensor) -> torch.Tensor:
+        """(..., E, ENTITY_WIDTH) raw features -> (..., O, 3): where the gripper acts on each object now (a
+        cube's centre; a button's top; a drawer's or window's handle)."""
+        objects = raw[..., 2:, :]  # (..., O, ENTITY_WIDTH)
+        if len(self.anchors) != objects.shape[-2]:
+            raise ValueError(
+                f"this layout has {len(self.anchors)} anchors for {objects.shape[-2]} objects: build it with "
+                "EntityLayout.of(spec, simulator)"
+            )
+        points = objects[..., :3].clone()  # cubes: their position columns
+        for i, anchor in enumerate(self.anchors):
+            if anchor is not None:
+                point, axis = (torch.tensor(v, dtype=raw.dtype, device=raw.device) for v in (anchor.point, anchor.axis))
+                points[..., i, :] = point + axis * objects[..., i, :1]  # a slide's first column is its position
+        return points
+
+
+def scene_anchors(model: mujoco.MjModel, objects: tuple[str, ...]) -> tuple[Anchor | None, ...]:
+    """Each object's ``Anchor`` (None for cubes), read from the model with every joint at rest (qpos0)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)  # data.qpos starts at qpos0: buttons up, drawer and window closed
+    anchors = []
+    for name in objects:
+        kind, _, index = name.partition("_")
+        if kind == "cube":
+            anchors.append(None)
+            continue
+        point = tuple(float(v) for v in data.site(REACH_SITES[kind].format(index)).xpos)
+        if kind in SLIDE_JOINTS:
+            joint = model.joint(SLIDE_JOINTS[kind]).id
+            anchors.append(Anchor(point, tuple(float(v) for v in data.xaxis[joint])))
+        else:
+            anchors.append(Anchor(point))
+    return tuple(anchors)
 
 
 def quaternion_yaw(wxyz: torch.Tensor) -> torch.Tensor:

@@ -18,6 +18,7 @@ from dataclasses import fields, replace
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import Compose
 
+from worlddp.data.entity_states import task_layout
 from worlddp.data.play_suite import play_suite
 from worlddp.data.slots import run_slot_card
 from worlddp.data.storage import load_card
@@ -135,16 +136,15 @@ def _stages(cfg: DictConfig, wm: TrainedWorldModel) -> list:
 
 
 def _grasp_goal(cfg: DictConfig, trained: TrainedPolicy) -> GraspGoal | None:
-    """``grasp_first``'s grasp states, on the entity-state track's cube tasks only (they need cube positions)."""
+    """``grasp_first``'s grasp (cubes) and reach (buttons, handles) states, on the entity-state track only
+    (they read object positions from entity tokens)."""
     if not cfg.grasp_first:
         return None
     if not isinstance(trained.encoder, EntityStateEncoder):
         raise ValueError(
-            "grasp_first=true reads cube positions from entity tokens: use an entity-state run (states=entities)"
+            "grasp_first=true reads object positions from entity tokens: use an entity-state run (states=entities)"
         )
-    if not all(name.startswith("cube") for name in get_task(cfg.task).objects):
-        raise ValueError(f"grasp_first=true plans grasps of cubes: task={cfg.task} has other objects (cube tasks only)")
-    return GraspGoal(trained.encoder)
+    return GraspGoal(trained.encoder, task_layout(cfg.task))
 
 
 def _label(cfg: DictConfig) -> dict:

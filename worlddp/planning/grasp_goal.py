@@ -7,24 +7,53 @@ instead: the state in which the gripper holds the stage's object where it lies n
 where it is, so that an imagined carry costs rather than pays. The goal's own plan starts from the first
 observation in which the contact head sees the object held.
 
+On the scene the same plan is a reach: the gripper where the play data touches the object (``REACHES``,
+measured by ``benchmarks/reach_statistics.py``): on a button's top, closed; at the drawer's or the window's
+handle, turned to it. Where that is comes from the entity layout's anchors (``EntityLayout.reach_points``).
+
 A grasp plan is the one plan whose cost scores the robot's slot and not the background's
 (``is_grasp_plan``; the image-embedding cost scores both, and cannot be combined with grasp-first).
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import torch
 import torch.nn as nn
 
+from worlddp.envs.entities import EntityLayout
 from worlddp.modules.state_encoders import EntityStateEncoder
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
 
 ROBOT_SLOT, BACKGROUND_SLOT = 0, 1
-POSITION, CLOSURE, VELOCITY = slice(0, 3), 5, slice(6, 9)  # robot token columns (worlddp.envs.entities)
+POSITION, SIN_YAW, COS_YAW, CLOSURE, VELOCITY = slice(0, 3), 3, 4, 5, slice(6, 9)  # robot token columns
 CUBE_POSITION = slice(0, 3)
 GRASP_CLOSURE = 0.56  # gripper_state while it holds a cube: mean over the contact frames of state-cube-single's
 #                       play (std 0.02; the end effector is then a median 5 mm from the cube's centre)
 HELD = 0.5  # contact probability above which an object counts as held
+
+
+@dataclass(frozen=True)
+class Reach:
+    """The gripper where play data touches one kind of object: the end effector's ``offset`` (m) from the
+    object's reach point, its closure and, for a handle, its yaw modulo a half turn (None: the yaw is kept)."""
+
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    closure: float = GRASP_CLOSURE
+    yaw: float | None = None
+
+
+# Medians over the contact frames of state-scene-direct's play (120 000 frames, 2026-12-23; the command in the
+# module docstring; a yaw's in the range of the two where it does not wrap): a button is pressed with the
+# gripper closed; the handles are met turned to them (drawer -0.02 rad, window 1.59), the gripper half closed.
+REACHES = {
+    "cube": Reach(),
+    "button": Reach(offset=(0.0, 0.0, -0.007), closure=0.96),
+    "drawer": Reach(offset=(0.002, -0.016, 0.006), closure=0.66, yaw=0.0),
+    "window": Reach(offset=(0.0, -0.004, -0.004), closure=0.56, yaw=math.pi / 2),
+}
 
 
 def grasp_mask(num_slots: int) -> torch.Tensor:
@@ -39,24 +68,49 @@ def is_grasp_plan(target_mask: torch.Tensor) -> torch.Tensor:
     return (target_mask[..., ROBOT_SLOT] > 0) & (target_mask[..., BACKGROUND_SLOT] == 0)
 
 
+def nearest_half_turn(yaw: torch.Tensor, towards: torch.Tensor) -> torch.Tensor:
+    """(R,) yaws -> (R,) the angle ``towards`` + k pi nearest to each: a parallel gripper meets a handle
+    the same way from either side."""
+    return towards + math.pi * torch.round((yaw - towards) / math.pi)
+
+
 class GraspGoal(nn.Module):
     """Entity tokens (R, N, 9) and the object to grasp (R,) -> (R, N, 9) the grasp state: the same state with
-    the end effector at the object's centre, the gripper closed on it and at rest.
+    the end effector where the play data touches the object (``REACHES``), the gripper closed as it is
+    there, at rest.
 
     Args:
         encoder: the ``EntityStateEncoder`` whose normalisation the tokens carry.
+        layout: the task's ``EntityLayout`` (its anchors place the scene's handles and buttons); None: every
+            object is a cube, reached at its centre.
     """
 
-    def __init__(self, encoder: EntityStateEncoder):
+    def __init__(self, encoder: EntityStateEncoder, layout: EntityLayout | None = None):
         super().__init__()
-        self.encoder = encoder
+        self.encoder, self.layout = encoder, layout
+        kinds = ["cube"] * (encoder.slot_shape[0] - FIRST_OBJECT_SLOT) if layout is None else layout.entities[2:]
+        reaches = [REACHES[name.partition("_")[0]] for name in kinds]
+        self.register_buffer("offsets", torch.tensor([r.offset for r in reaches]))  # (O, 3)
+        self.register_buffer("closures", torch.tensor([r.closure for r in reaches]))  # (O,)
+        self.register_buffer("turns", torch.tensor([r.yaw is not None for r in reaches]))  # (O,) bool
+        self.register_buffer("yaws", torch.tensor([r.yaw or 0.0 for r in reaches]))  # (O,)
+
+    def _reach_points(self, raw: torch.Tensor) -> torch.Tensor:
+        """(R, N, 9) raw features -> (R, O, 3)."""
+        if self.layout is None:
+            return raw[:, FIRST_OBJECT_SLOT:, CUBE_POSITION]
+        return self.layout.reach_points(raw)
 
     def forward(self, tokens: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
         raw = self.encoder.features(tokens)  # (R, N, 9) in metres
         rows = torch.arange(len(tokens), device=tokens.device)
         robot = raw[:, ROBOT_SLOT].clone()  # (R, 9)
-        robot[:, POSITION] = raw[rows, FIRST_OBJECT_SLOT + objects, CUBE_POSITION]
-        robot[:, CLOSURE] = GRASP_CLOSURE
+        robot[:, POSITION] = self._reach_points(raw)[rows, objects] + self.offsets[objects]
+        robot[:, CLOSURE] = self.closures[objects]
+        turn = self.turns[objects]  # (R,)
+        yaw = nearest_half_turn(torch.atan2(robot[:, SIN_YAW], robot[:, COS_YAW]), self.yaws[objects])
+        robot[:, SIN_YAW] = torch.where(turn, yaw.sin(), robot[:, SIN_YAW])
+        robot[:, COS_YAW] = torch.where(turn, yaw.cos(), robot[:, COS_YAW])
         robot[:, VELOCITY] = 0.0
         raw[:, ROBOT_SLOT] = robot
         return self.encoder(raw)
