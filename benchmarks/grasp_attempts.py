@@ -17,12 +17,11 @@ from pathlib import Path
 
 import torch
 from pipeline_runs import evaluation_config
-from tensordict.nn import TensorDictSequential
 
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before mujoco is imported)
 from worlddp.envs import keys
 from worlddp.eval.grasps import HIGH, NEAR, attempt_steps, grasp_diagnostics, summarise_grasps
-from worlddp.eval.harness import EpisodeSeeding, _EnvFactory
+from worlddp.eval.harness import rerun_episode
 from worlddp.eval.methods import build_method, episode_budget, episode_suite
 
 
@@ -38,14 +37,10 @@ def main() -> None:
     cfg = evaluation_config(run, args.task, args.overrides)
     method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
     budget = episode_budget(cfg, suite)
-    policy = TensorDictSequential(EpisodeSeeding(cfg.seed), method.policy)
     start, stop = map(int, args.episodes.split(":"))
     records = []
     for index in range(start, stop):
-        env = _EnvFactory(method, suite, budget, index, len(suite), cfg.seed)()
-        with torch.no_grad():
-            episode = env.rollout(budget, policy, break_when_any_done=False)
-        env.close()
+        episode = rerun_episode(method, suite, budget, index, cfg.seed)
         record = grasp_diagnostics(episode, args.task)
         for t, (horizontal, height) in zip(attempt_steps(episode).tolist(), record["grasp_attempt_offsets"]):
             print(f"episode {index:2d} step {t:3d}: {horizontal * 100:5.1f} cm aside, {height * 100:5.1f} cm above")

@@ -21,10 +21,9 @@ from pathlib import Path
 
 import torch
 from pipeline_runs import evaluation_config
-from tensordict.nn import TensorDictSequential
 
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before mujoco is imported)
-from worlddp.eval.harness import EpisodeSeeding, _EnvFactory
+from worlddp.eval.harness import rerun_episode
 from worlddp.eval.methods import build_method, episode_budget, episode_suite
 from worlddp.policy.grasp import graspable_entities
 from worlddp.policy.keys import PLAN_START, PLANNED
@@ -41,14 +40,10 @@ def first_plans(cfg, episodes: range) -> list[tuple[torch.Tensor, torch.Tensor]]
     if not hasattr(encoder, "scale"):
         raise SystemExit("this diagnostic reads entity states: give a pipeline run of the entity-state track")
     budget = episode_budget(cfg, suite)
-    policy = TensorDictSequential(EpisodeSeeding(cfg.seed), method.policy)
     to_world = encoder.features
     plans = []
     for index in episodes:
-        env = _EnvFactory(method, suite, budget, index, len(suite), cfg.seed)()
-        with torch.no_grad():
-            step = env.rollout(1, policy, break_when_any_done=False)[0]
-        env.close()
+        step = rerun_episode(method, suite, budget, index, cfg.seed, steps=1)[0]
         plans.append((to_world(step[PLAN_START]), to_world(step[PLANNED])))
     return plans
 

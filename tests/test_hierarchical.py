@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from worlddp.envs import TASKS, get_task, make_env
-from worlddp.eval.harness import Method, run_episodes
+from worlddp.eval.diagnostics import episode_diagnostics
+from worlddp.eval.harness import Method, rerun_episode, run_episodes
 from worlddp.modules.backbones import make_backbone
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 from worlddp.modules.dynamics import CDiT, CDiTConfig, ContactHead, ContactHeadConfig
@@ -214,6 +215,19 @@ def test_two_workers_give_the_numbers_of_one_locally_and_over_torch_distributed(
     distributed, _ = run_episodes(method, suite, budget=7, workers=2, seed=3, backend="distributed", device="cpu")
     assert [r["episode"] for r in one] == [0, 1, 2]
     assert _untimed(one) == _untimed(two) == _untimed(distributed)
+
+
+def test_an_episode_rerun_alone_is_the_one_an_evaluation_recorded():
+    from worlddp.envs.suites import generate_suite
+
+    policy = tiny_worlddp("cube-single")
+    method = Method("worlddp", "cube-single", policy, policy.primer(), SIZE, "fast", decode_subgoal=lambda slots: slots)
+    suite = generate_suite("cube-single", 3, seed=5)
+    records, _ = run_episodes(method, suite, budget=7, workers=2, seed=3, progress=False)
+    again = episode_diagnostics(rerun_episode(method, suite, 7, 2, seed=3), "cube-single")
+    assert again["distance_curve"] == records[2]["distance_curve"]
+    assert again["distance_curve"] != records[1]["distance_curve"], "another episode moves otherwise"
+    assert rerun_episode(method, suite, 7, 2, seed=3, steps=2).shape == (2,)
 
 
 def test_the_ray_backend_gives_the_numbers_of_one_worker():

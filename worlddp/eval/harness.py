@@ -123,6 +123,20 @@ class EpisodeSeeding(TensorDictModuleBase):
         return tensordict
 
 
+def rerun_episode(
+    method: Method, suite: EpisodeSuite, budget: int, index: int, seed: int = 0, steps: int | None = None
+) -> TensorDictBase:
+    """Suite episode ``index`` run alone in this process, seeded as ``run_episodes`` seeds it (so it is the
+    episode an evaluation recorded): its first ``steps`` steps (default: the whole ``budget``)."""
+    env = _EnvFactory(method, suite, budget, index, len(suite), seed)()
+    try:
+        with torch.no_grad():
+            policy = TensorDictSequential(EpisodeSeeding(seed), method.policy)
+            return env.rollout(steps or budget, policy, break_when_any_done=False)
+    finally:
+        env.close()
+
+
 @dataclass
 class Kept:
     """Episodes ``run_episodes`` keeps beyond their records: frames for videos, one grasp correction."""

@@ -48,6 +48,7 @@ class Reach:
 # Medians over the contact frames of state-scene-direct's play (120 000 frames, 2026-12-23; the command in the
 # module docstring; a yaw's in the range of the two where it does not wrap): a button is pressed with the
 # gripper closed; the handles are met turned to them (drawer -0.02 rad, window 1.59), the gripper half closed.
+# A button's offset: the mean of the two buttons' z medians (-0.009, -0.005); their x, y medians, within 3 mm, as 0.
 REACHES = {
     "cube": Reach(),
     "button": Reach(offset=(0.0, 0.0, -0.007), closure=0.96),
