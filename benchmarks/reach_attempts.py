@@ -24,7 +24,7 @@ from worlddp.envs import keys
 from worlddp.eval.harness import rerun_episode
 from worlddp.eval.methods import build_method, episode_budget, episode_suite
 from worlddp.pipeline.dry_run import composed
-from worlddp.planning.grasp_goal import REACHES, is_grasp_plan
+from worlddp.planning.grasp_goal import is_grasp_plan, reaches_of
 from worlddp.policy.keys import CHOSEN, PLAN_SECONDS, TARGET
 
 NEAR = 0.03  # metres: an end effector this close to the reach state's position has come near
@@ -38,7 +38,7 @@ def main() -> None:
     torch.set_num_threads(cfg.threads)
     method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
     budget, layout = episode_budget(cfg, suite), task_layout(cfg.task)
-    offsets = torch.tensor([REACHES[name.partition("_")[0]].offset for name in layout.entities[2:]])  # (O, 3)
+    offsets = torch.tensor([reach.offset for reach in reaches_of(layout.entities[2:])])  # (O, 3)
     rows = []
     for index in (int(i) for i in args.episodes.split(",")):
         episode = rerun_episode(method, suite, budget, index, cfg.seed)

@@ -57,6 +57,11 @@ REACHES = {
 }
 
 
+def reaches_of(objects) -> list[Reach]:
+    """Each object's ``Reach``, by its kind (``cube_1`` -> ``REACHES["cube"]``)."""
+    return [REACHES[name.partition("_")[0]] for name in objects]
+
+
 def grasp_mask(num_slots: int) -> torch.Tensor:
     """(N,) the slots a grasp plan's cost scores: the robot's and every object's."""
     mask = torch.zeros(num_slots)
@@ -90,7 +95,7 @@ class GraspGoal(nn.Module):
         super().__init__()
         self.encoder, self.layout = encoder, layout
         kinds = ["cube"] * (encoder.slot_shape[0] - FIRST_OBJECT_SLOT) if layout is None else layout.entities[2:]
-        reaches = [REACHES[name.partition("_")[0]] for name in kinds]
+        reaches = reaches_of(kinds)
         self.register_buffer("offsets", torch.tensor([r.offset for r in reaches]))  # (O, 3)
         self.register_buffer("closures", torch.tensor([r.closure for r in reaches]))  # (O,)
         self.register_buffer("turns", torch.tensor([r.yaw is not None for r in reaches]))  # (O,) bool
