@@ -2,9 +2,10 @@
 of an entity-state pipeline, per object, the share of the frames in which the gripper touches it that the
 head reports touched (recall), and of the others that it reports touched (false positives).
 
-    python benchmarks/contact_recall.py RUN
+    python benchmarks/contact_recall.py RUN [--contact CONTACT_RUN]
 
-RUN is a state-track pipeline directory (data/, policy/, dynamics/, contact/). Grasp-first ends a grasp or
+RUN is a state-track pipeline directory (data/, policy/, dynamics/, contact/); ``--contact`` reads another
+contact run (say, one trained for more steps) on the same frames. Grasp-first ends a grasp or
 reach plan when the head reports the object touched, so an object it seldom reports is reached for again.
 """
 
@@ -27,9 +28,11 @@ from worlddp.runs.loaders import load_trained_policy, load_world_model
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run")
-    run = parser.parse_args().run
+    parser.add_argument("--contact", help="a contact run to read instead of RUN/contact")
+    args = parser.parse_args()
+    run, contact = args.run, args.contact or f"{args.run}/contact"
     torch.set_num_threads(1)
-    cost = load_world_model(f"{run}/dynamics", f"{run}/contact").latent_env(PlannerConfig()).cost
+    cost = load_world_model(f"{run}/dynamics", contact).latent_env(PlannerConfig()).cost
     encoder = load_trained_policy(f"{run}/policy").encoder
     data = PlayData(f"{run}/data")
     length = data.episode_len
@@ -42,7 +45,7 @@ def main() -> None:
         on, off = touching[:, i], ~touching[:, i]
         recall = float(reported[on, i].float().mean()) if on.any() else float("nan")
         table.append([name, int(on.sum()), f"{recall:.2f}", f"{float(reported[off, i].float().mean()):.3f}"])
-    print(f"{run}: {len(rows)} held-out frames, threshold {HELD}")
+    print(f"{run} with {contact}: {len(rows)} held-out frames, threshold {HELD}")
     print_table(["object", "frames touching", "recall", "false positives"], table)
 
 
