@@ -1,6 +1,7 @@
 """Where grasp-first's reaches on the scene end: WorldDP episodes re-run one by one (the same seeds as
 recipes/evaluate.py's), and for each, over the steps of its reach plans, how near the end effector comes to
-the reach state's position and in how many steps the gripper really touches the object to reach.
+the reach state's position, in how many steps the gripper really touches the object to reach, and in how
+many of those the contact head sees it touched (at ``HELD``, read from the episode's observed entities).
 
     python benchmarks/reach_attempts.py --episodes 1,2,3 task=scene-direct suite=SUITE.json policy_run=RUN/policy \
         dynamics_run=RUN/dynamics contact_run=RUN/contact method=worlddp planner=pf planner.optim_steps=10 \
@@ -8,7 +9,8 @@ the reach state's position and in how many steps the gripper really touches the 
 
 The arguments after ``--episodes`` are recipes/evaluate.py's. A reach that comes near and touches, and
 still runs on, is lost at its end condition (the contact head, read at the end of a subgoal); one that
-never comes near is lost in the plan or its tracking.
+never comes near is lost in the plan or its tracking; one whose touches the head does not see is lost at
+the head.
 """
 
 from __future__ import annotations
@@ -24,10 +26,10 @@ from worlddp.envs import keys
 from worlddp.eval.harness import rerun_episode
 from worlddp.eval.methods import build_method, episode_budget, episode_suite
 from worlddp.pipeline.dry_run import composed
-from worlddp.planning.grasp_goal import is_grasp_plan, reaches_of
+from worlddp.planning import PlannerConfig
+from worlddp.planning.grasp_goal import HELD, REACHED, is_grasp_plan, reaches_of
 from worlddp.policy.keys import CHOSEN, PLAN_SECONDS, TARGET
-
-NEAR = 0.03  # metres: an end effector this close to the reach state's position has come near
+from worlddp.runs.loaders import load_trained_policy, load_world_model
 
 
 def main() -> None:
@@ -38,6 +40,8 @@ def main() -> None:
     torch.set_num_threads(cfg.threads)
     method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
     budget, layout = episode_budget(cfg, suite), task_layout(cfg.task)
+    cost = load_world_model(cfg.dynamics_run, cfg.contact_run).latent_env(PlannerConfig()).cost
+    encoder = load_trained_policy(cfg.policy_run).encoder
     offsets = torch.tensor([reach.offset for reach in reaches_of(layout.entities[2:])])  # (O, 3)
     rows = []
     for index in (int(i) for i in args.episodes.split(",")):
@@ -49,6 +53,8 @@ def main() -> None:
         gap = (raw[:, 0, :3] - wanted).norm(dim=-1)  # (T,)
         reaching = is_grasp_plan(episode[TARGET])  # (T,)
         touching = episode[keys.CONTACT][steps, chosen]  # (T,)
+        with torch.no_grad():
+            seen = cost.contact_probs(encoder(raw))[steps, chosen] > HELD  # (T,)
         plans = episode[PLAN_SECONDS][:, 0] > 0
         rows.append(
             [
@@ -58,8 +64,10 @@ def main() -> None:
                 f"{int((plans & reaching).sum())} / {int(plans.sum())}",
                 int(reaching.sum()),
                 f"{float(gap[reaching].min()) if reaching.any() else float('nan'):.3f}",
-                int((reaching & (gap < NEAR)).sum()),
+                int((reaching & (gap < REACHED)).sum()),
                 int((reaching & touching).sum()),
+                int((reaching & touching & seen).sum()),
+                int((reaching & ~touching & seen).sum()),
                 int(touching.sum()),
             ]
         )
@@ -72,8 +80,10 @@ def main() -> None:
             "reach plans / plans",
             "reach steps",
             "nearest (m)",
-            f"steps within {NEAR} m",
+            f"steps within {REACHED} m",
             "reach steps touching",
+            "of them seen by the head",
+            "reach steps seen, not touching",
             "steps touching",
         ],
         rows,
