@@ -44,7 +44,7 @@ from worlddp.modules.oce import SLOTS
 from worlddp.modules.state_encoders import EntityStateEncoder
 from worlddp.modules.world_model import flatten_slots
 from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
-from worlddp.planning.grasp_goal import GRASP_CLOSURE, REACHES, GraspGoal, is_grasp_plan
+from worlddp.planning.grasp_goal import GRASP_CLOSURE, REACHES, GraspGoal, grasp_mask, is_grasp_plan
 from worlddp.planning.latent_env import GOAL as GOAL_SLOTS
 from worlddp.planning.latent_env import LatentEnv
 from worlddp.policy import ChunkExecutor
@@ -442,13 +442,19 @@ def test_the_scene_layout_places_each_button_top_and_handle_where_the_simulator_
         sim.close()
 
 
+def _scene_layout(spec) -> EntityLayout:
+    sim = spec.make_simulator(image_size=64, look="fast")
+    try:
+        return EntityLayout.of(spec, sim)
+    finally:
+        sim.close()
+
+
 def test_the_scene_grasp_goal_reaches_the_handle_turned_to_it_with_the_play_datas_closure():
     task = "scene-direct"
     encoder = _unit_encoder(task)
     spec = get_task(task)
-    sim = spec.make_simulator(image_size=64, look="fast")
-    layout = EntityLayout.of(spec, sim)
-    sim.close()
+    layout = _scene_layout(spec)
     raw = torch.zeros(2, len(spec.entities), ENTITY_WIDTH)
     raw[:, 5, 0] = torch.tensor([-0.1, 0.0])  # the drawer's slide, open 10 cm in row 0
     raw[:, 0, 3:5] = torch.tensor([math.sin(2.9), math.cos(2.9)])  # the gripper's yaw: 2.9 rad
@@ -495,9 +501,7 @@ def test_grasp_first_plans_a_free_cube_towards_its_grasp_and_a_held_one_towards_
 def test_grasp_first_on_the_scene_plans_a_reach_to_the_object_that_differs_from_the_goal(monkeypatch):
     task = "scene-direct"
     spec, encoder = get_task(task), _unit_encoder(task)
-    sim = spec.make_simulator(image_size=64, look="fast")
-    layout = EntityLayout.of(spec, sim)
-    sim.close()
+    layout = _scene_layout(spec)
     reach = GraspGoal(encoder, layout)
     source = tiny_state_worlddp(task, encoder, grasp_goal=reach).scheduler.source
     monkeypatch.setattr(source.planner.env.cost, "contact_probs", lambda slots: torch.zeros(*slots.shape[:-2], 5))
@@ -510,6 +514,41 @@ def test_grasp_first_on_the_scene_plans_a_reach_to_the_object_that_differs_from_
     _, masks, _ = source(slots, goal, zero, torch.zeros(1, 3), torch.zeros(1, 3), chosen, torch.ones(1, 5))
     assert torch.allclose(starts[0][GOAL_SLOTS], reach(slots, torch.tensor([window])))
     assert is_grasp_plan(masks).tolist() == [True]
+
+
+def test_a_button_or_handle_is_reached_within_three_centimetres_and_a_cube_never_by_distance():
+    task = "scene-direct"
+    spec = get_task(task)
+    layout = _scene_layout(spec)
+    reach = GraspGoal(_unit_encoder(task), layout)
+    raw = torch.zeros(3, len(spec.entities), ENTITY_WIDTH)
+    raw[:, 2, :3] = torch.tensor([0.35, 0.0, 0.02])  # the cube
+    window = spec.objects.index("window")
+    at = layout.reach_points(raw)[0, window] + torch.tensor(REACHES["window"].offset)
+    raw[0, 0, :3] = at + torch.tensor([0.02, 0.0, 0.0])  # 2 cm from the window's reach position
+    raw[1, 0, :3] = at + torch.tensor([0.0, 0.04, 0.0])  # 4 cm from it
+    raw[2, 0, :3] = raw[2, 2, :3]  # on the cube's centre
+    reached = reach.at_reach(raw)  # (3, O)
+    assert reached[0].tolist() == [i == window for i in range(len(spec.objects))]
+    assert not reached[1:].any(), "4 cm is not there; a cube is reached only when it is seen held"
+
+
+def test_a_reach_plan_ends_at_the_reach_position_though_the_contact_head_sees_no_touch(monkeypatch):
+    task = "scene-direct"
+    spec, encoder = get_task(task), _unit_encoder(task)
+    layout = _scene_layout(spec)
+    source = tiny_state_worlddp(task, encoder, grasp_goal=GraspGoal(encoder, layout)).scheduler.source
+    monkeypatch.setattr(source.planner.env.cost, "contact_probs", lambda slots: torch.zeros(*slots.shape[:-2], 5))
+    drawer = spec.objects.index("drawer")
+    slots = torch.zeros(2, len(spec.entities), ENTITY_WIDTH)
+    slots[1, 0, :3] = layout.reach_points(slots)[1, drawer] + torch.tensor(REACHES["drawer"].offset)  # row 1: there
+    reaching = grasp_mask(len(spec.entities)).expand(2, -1)
+    assert source.ends_plan(slots, reaching).tolist() == [False, True]
+    goal = slots.clone()
+    goal[:, 2 + drawer, 0] = -0.1  # the goal: the drawer open
+    zeros, chosen = torch.zeros(2, dtype=torch.long), torch.full((2,), drawer)
+    _, masks, _ = source(slots, goal, zeros, torch.zeros(2, 3), torch.zeros(2, 3), chosen, torch.ones(2, 5))
+    assert is_grasp_plan(masks).tolist() == [True, False], "at the handle, the goal is planned for"
 
 
 def test_a_grasp_plan_ends_at_the_first_subgoal_after_which_the_cube_is_seen_held(monkeypatch):

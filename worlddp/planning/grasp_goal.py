@@ -10,6 +10,9 @@ observation in which the contact head sees the object held.
 On the scene the same plan is a reach: the gripper where the play data touches the object (``REACHES``,
 measured by ``benchmarks/reach_statistics.py``): on a button's top, closed; at the drawer's or the window's
 handle, turned to it. Where that is comes from the entity layout's anchors (``EntityLayout.reach_points``).
+A reach is done when the contact head sees the object touched or, as the head misses many of the scene's
+touches, when the end effector is within ``Reach.near`` of the reach position (``GraspGoal.at_reach``); a
+cube's grasp only when it is seen held.
 
 A grasp plan is the one plan whose cost scores the robot's slot and not the background's
 (``is_grasp_plan``; the image-embedding cost scores both, and cannot be combined with grasp-first).
@@ -33,16 +36,20 @@ CUBE_POSITION = slice(0, 3)
 GRASP_CLOSURE = 0.56  # gripper_state while it holds a cube: mean over the contact frames of state-cube-single's
 #                       play (std 0.02; the end effector is then a median 5 mm from the cube's centre)
 HELD = 0.5  # contact probability above which an object counts as held
+REACHED = 0.03  # metres: an end effector this near a button's or handle's reach position has reached it
 
 
 @dataclass(frozen=True)
 class Reach:
     """The gripper where play data touches one kind of object: the end effector's ``offset`` (m) from the
-    object's reach point, its closure and, for a handle, its yaw modulo a half turn (None: the yaw is kept)."""
+    object's reach point, its closure and, for a handle, its yaw modulo a half turn (None: the yaw is kept).
+    ``near`` (m): an end effector this near the reach position has reached the object (None: only a seen
+    contact says so, as for a cube, which must be held)."""
 
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     closure: float = GRASP_CLOSURE
     yaw: float | None = None
+    near: float | None = None
 
 
 # Medians over the contact frames of state-scene-direct's play (120 000 frames, 2026-12-23; the command in the
@@ -51,9 +58,9 @@ class Reach:
 # A button's offset: the mean of the two buttons' z medians (-0.009, -0.005); their x, y medians, within 3 mm, as 0.
 REACHES = {
     "cube": Reach(),
-    "button": Reach(offset=(0.0, 0.0, -0.007), closure=0.96),
-    "drawer": Reach(offset=(0.002, -0.016, 0.006), closure=0.66, yaw=0.0),
-    "window": Reach(offset=(0.0, -0.004, -0.004), closure=0.56, yaw=math.pi / 2),
+    "button": Reach(offset=(0.0, 0.0, -0.007), closure=0.96, near=REACHED),
+    "drawer": Reach(offset=(0.002, -0.016, 0.006), closure=0.66, yaw=0.0, near=REACHED),
+    "window": Reach(offset=(0.0, -0.004, -0.004), closure=0.56, yaw=math.pi / 2, near=REACHED),
 }
 
 
@@ -100,12 +107,20 @@ class GraspGoal(nn.Module):
         self.register_buffer("closures", torch.tensor([r.closure for r in reaches]))  # (O,)
         self.register_buffer("turns", torch.tensor([r.yaw is not None for r in reaches]))  # (O,) bool
         self.register_buffer("yaws", torch.tensor([r.yaw or 0.0 for r in reaches]))  # (O,)
+        self.register_buffer("nears", torch.tensor([r.near or 0.0 for r in reaches]))  # (O,) 0: never by distance
 
     def _reach_points(self, raw: torch.Tensor) -> torch.Tensor:
         """(R, N, 9) raw features -> (R, O, 3)."""
         if self.layout is None:
             return raw[:, FIRST_OBJECT_SLOT:, CUBE_POSITION]
         return self.layout.reach_points(raw)
+
+    def at_reach(self, tokens: torch.Tensor) -> torch.Tensor:
+        """(R, N, 9) entity tokens -> (R, O) bool: the objects whose reach position the end effector is
+        within ``Reach.near`` of (never a cube's)."""
+        raw = self.encoder.features(tokens)  # (R, N, 9) in metres
+        wanted = self._reach_points(raw) + self.offsets  # (R, O, 3)
+        return (raw[:, ROBOT_SLOT, None, POSITION] - wanted).norm(dim=-1) < self.nears
 
     def forward(self, tokens: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
         raw = self.encoder.features(tokens)  # (R, N, 9) in metres

@@ -130,8 +130,8 @@ class PlannedSubgoals(nn.Module):
             already at its goal, and so plans that push it off again or toggle a button back).
         grasp_goal: grasp-first (not in the paper; ``worlddp.planning.grasp_goal``): where the contact head
             sees the object to touch free, plan towards its grasp instead, the stage left to plan again; the
-            plan ends at the first subgoal after which the object is seen held (``ends_plan``). Needs the
-            contact term.
+            plan ends at the first subgoal after which the object is seen held or, a button or handle, the
+            end effector is at its reach position (``ends_plan``). Needs the contact term.
     """
 
     def __init__(
@@ -202,22 +202,23 @@ class PlannedSubgoals(nn.Module):
             start.set(INIT_MEANS, self.seeds(ee_pos, slots))
         return self.planner(start)[SUBGOALS], mask, stage - grasping.long()  # a grasp plan leaves the stage to come
 
-    def _held(self, slots: torch.Tensor) -> torch.Tensor:
-        """(R, N, d) observed slots -> (R, O) bool: the objects the contact head sees held."""
-        return self.planner.env.cost.contact_probs(slots) > HELD
+    def _reached(self, slots: torch.Tensor) -> torch.Tensor:
+        """(R, N, d) observed slots -> (R, O) bool: the objects the contact head sees held, or whose reach
+        position the end effector is at (``GraspGoal.at_reach``: the scene's buttons and handles)."""
+        return (self.planner.env.cost.contact_probs(slots) > HELD) | self.grasp_goal.at_reach(slots)
 
     def _needs_grasp(self, slots: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
-        """(R,) bool: grasp-first rows whose object to touch (``ref``, one-hot) is not held."""
+        """(R,) bool: grasp-first rows whose object to touch (``ref``, one-hot) is not reached."""
         if self.grasp_goal is None:
             return torch.zeros(len(slots), dtype=torch.bool, device=slots.device)
-        return (ref > 0).any(-1) & ~(self._held(slots) & (ref > 0)).any(-1)
+        return (ref > 0).any(-1) & ~(self._reached(slots) & (ref > 0)).any(-1)
 
     def ends_plan(self, slots: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """(R,) bool: rows whose grasp plan (``target`` masks (R, N)) is done, an object now seen held in
+        """(R,) bool: rows whose grasp plan (``target`` masks (R, N)) is done, an object now reached in
         ``slots`` (R, N, d), so that the goal is planned for from this observation."""
         if self.grasp_goal is None:
             return torch.zeros(len(slots), dtype=torch.bool, device=slots.device)
-        return is_grasp_plan(target) & self._held(slots).any(-1)
+        return is_grasp_plan(target) & self._reached(slots).any(-1)
 
 
 class GeneratedSubgoals(nn.Module):
