@@ -130,8 +130,8 @@ class PlannedSubgoals(nn.Module):
             already at its goal, and so plans that push it off again or toggle a button back).
         grasp_goal: grasp-first (not in the paper; ``worlddp.planning.grasp_goal``): where the contact head
             sees the object to touch free, plan towards its grasp instead, the stage left to plan again; the
-            plan ends at the first subgoal after which the object is seen held or, a button or handle, the
-            end effector is at its reach position (``ends_plan``). Needs the contact term.
+            plan ends at the first subgoal after which the object is seen held or, for a button or handle,
+            the end effector is at its reach position (``ends_plan``). Needs the contact term.
     """
 
     def __init__(
