@@ -27,7 +27,7 @@ from worlddp.eval.harness import rerun_episode
 from worlddp.eval.methods import build_method, episode_budget, episode_suite
 from worlddp.pipeline.dry_run import composed
 from worlddp.planning import PlannerConfig
-from worlddp.planning.grasp_goal import HELD, REACHED, is_grasp_plan, reaches_of
+from worlddp.planning.grasp_goal import HELD, REACHED, GraspGoal, is_grasp_plan
 from worlddp.policy.keys import CHOSEN, PLAN_SECONDS, TARGET
 from worlddp.runs.loaders import load_trained_policy, load_world_model
 
@@ -39,17 +39,17 @@ def main() -> None:
     cfg = composed("evaluate", overrides)
     torch.set_num_threads(cfg.threads)
     method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
-    budget, layout = episode_budget(cfg, suite), task_layout(cfg.task)
+    budget = episode_budget(cfg, suite)
     cost = load_world_model(cfg.dynamics_run, cfg.contact_run).latent_env(PlannerConfig()).cost
     encoder = load_trained_policy(cfg.policy_run).encoder
-    offsets = torch.tensor([reach.offset for reach in reaches_of(layout.entities[2:])])  # (O, 3)
+    reach = GraspGoal(encoder, task_layout(cfg.task))
     rows = []
     for index in (int(i) for i in args.episodes.split(",")):
         episode = rerun_episode(method, suite, budget, index, cfg.seed)
         raw = episode[keys.ENTITY_STATE]  # (T, E, 9)
         chosen = episode[CHOSEN][:, 0]  # (T,)
         steps = torch.arange(len(chosen))
-        wanted = layout.reach_points(raw)[steps, chosen] + offsets[chosen]  # (T, 3)
+        wanted = reach.reach_positions(raw)[steps, chosen]  # (T, 3)
         gap = (raw[:, 0, :3] - wanted).norm(dim=-1)  # (T,)
         reaching = is_grasp_plan(episode[TARGET])  # (T,)
         touching = episode[keys.CONTACT][steps, chosen]  # (T,)

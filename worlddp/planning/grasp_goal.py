@@ -109,24 +109,22 @@ class GraspGoal(nn.Module):
         self.register_buffer("yaws", torch.tensor([r.yaw or 0.0 for r in reaches]))  # (O,)
         self.register_buffer("nears", torch.tensor([r.near or 0.0 for r in reaches]))  # (O,) 0: never by distance
 
-    def _reach_points(self, raw: torch.Tensor) -> torch.Tensor:
-        """(R, N, 9) raw features -> (R, O, 3)."""
-        if self.layout is None:
-            return raw[:, FIRST_OBJECT_SLOT:, CUBE_POSITION]
-        return self.layout.reach_points(raw)
+    def reach_positions(self, raw: torch.Tensor) -> torch.Tensor:
+        """(..., N, 9) raw features in metres -> (..., O, 3): where the end effector reaches each object."""
+        points = raw[..., FIRST_OBJECT_SLOT:, CUBE_POSITION] if self.layout is None else self.layout.reach_points(raw)
+        return points + self.offsets
 
     def at_reach(self, tokens: torch.Tensor) -> torch.Tensor:
         """(R, N, 9) entity tokens -> (R, O) bool: the objects whose reach position the end effector is
         within ``Reach.near`` of (never a cube's)."""
         raw = self.encoder.features(tokens)  # (R, N, 9) in metres
-        wanted = self._reach_points(raw) + self.offsets  # (R, O, 3)
-        return (raw[:, ROBOT_SLOT, None, POSITION] - wanted).norm(dim=-1) < self.nears
+        return (raw[:, ROBOT_SLOT, None, POSITION] - self.reach_positions(raw)).norm(dim=-1) < self.nears
 
     def forward(self, tokens: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
         raw = self.encoder.features(tokens)  # (R, N, 9) in metres
         rows = torch.arange(len(tokens), device=tokens.device)
         robot = raw[:, ROBOT_SLOT].clone()  # (R, 9)
-        robot[:, POSITION] = self._reach_points(raw)[rows, objects] + self.offsets[objects]
+        robot[:, POSITION] = self.reach_positions(raw)[rows, objects]
         robot[:, CLOSURE] = self.closures[objects]
         turn = self.turns[objects]  # (R,)
         yaw = nearest_half_turn(torch.atan2(robot[:, SIN_YAW], robot[:, COS_YAW]), self.yaws[objects])
