@@ -1,6 +1,7 @@
 """Write an evaluation suite (start and goal states per episode) as a JSON manifest.
 
 python recipes/make_suite.py task=cube-single suite=trajectory out=suites/cube-single.json
+python recipes/make_suite.py task=scene-direct suite=trajectory play_seed=20011 out=suites/scene-direct-val.json
 python recipes/make_suite.py task=cube-triple suite=layout episodes=50 seed=1000 out=suites/cube-triple.json
 """
 
@@ -13,7 +14,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from worlddp.data.trajectory_suite import trajectory_suite
+from worlddp.data.trajectory_suite import TRAJECTORY_PLAY_SEED, trajectory_suite
 from worlddp.envs import get_task
 from worlddp.envs.suites import DEFAULT_SUITE_SEED, generate_suite
 
@@ -26,7 +27,13 @@ def main(cfg: DictConfig) -> Path:
     if cfg.suite not in SUITES:
         raise ValueError(f"suite={cfg.suite!r} is not one of {SUITES}")
     if cfg.suite == "trajectory":
-        suite = trajectory_suite(task, cfg.episodes, offset=cfg.offset, seed=0 if cfg.seed is None else cfg.seed)
+        suite = trajectory_suite(
+            task,
+            cfg.episodes,
+            offset=cfg.offset,
+            play_seed=TRAJECTORY_PLAY_SEED if cfg.play_seed is None else cfg.play_seed,
+            seed=0 if cfg.seed is None else cfg.seed,
+        )
     else:
         suite = generate_suite(
             task, num_episodes=cfg.episodes, seed=DEFAULT_SUITE_SEED if cfg.seed is None else cfg.seed

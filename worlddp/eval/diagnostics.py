@@ -28,7 +28,7 @@ from tensordict import TensorDictBase
 
 from worlddp.envs import get_task, keys
 from worlddp.planning.grasp_goal import is_grasp_plan
-from worlddp.policy.keys import PLAN_RATIO, PLAN_SECONDS, TARGET, TRACKING
+from worlddp.policy.keys import HOLDING, PLAN_RATIO, PLAN_SECONDS, TARGET, TRACKING
 
 PLAN_RATIO_OK = 0.5
 TRACKING_RATIO_OK = 1.0
@@ -75,6 +75,9 @@ def episode_diagnostics(episode: TensorDictBase, task: str) -> dict:
     seconds, target = episode.get(PLAN_SECONDS, None), episode.get(TARGET, None)
     if seconds is not None and target is not None:  # planned subgoals: which plans were grasp-first's
         out["grasp_plans"] = int(is_grasp_plan(target[seconds.squeeze(-1) > 0]).sum())
+    holding = episode.get(HOLDING, None)
+    if holding is not None:  # the goal hold (worlddp.policy.hold): steps whose action it zeroed
+        out["held_steps"] = int(holding.sum())
     return out
 
 
@@ -103,6 +106,7 @@ def summarise_diagnostics(records: list[dict]) -> dict:
     out = {
         "median_final_over_initial": statistics.median(ratio(r) for r in records) if records else None,
         "success_any_step": sum(r["success_any_step"] for r in records) / max(1, len(records)),
+        "undone": sum(r["success_any_step"] and not r["success"] for r in records),  # at the goal once, not at the end
     }
     for name, starts in (("contact", True), ("free", False)):
         rows = [r for r in records if r.get("start_contact") is starts]
@@ -114,6 +118,8 @@ def summarise_diagnostics(records: list[dict]) -> dict:
     out["median_plan_ratio"] = statistics.median(plans) if plans else None
     if any("grasp_plans" in r for r in records):
         out["grasp_plans"] = sum(r.get("grasp_plans", 0) for r in records)
+    if any("held_steps" in r for r in records):
+        out["episodes_held"] = sum(r.get("held_steps", 0) > 0 for r in records)
     levels = [r["failure_level"] for r in records if r.get("failure_level")]
     out["failures"] = {level: levels.count(level) for level in sorted(set(levels))}
     return out

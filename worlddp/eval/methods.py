@@ -45,6 +45,7 @@ from worlddp.policy.hierarchical import (
     SubgoalScheduler,
     scored_objects,
 )
+from worlddp.policy.hold import GoalHold
 from worlddp.policy.keys import SUBGOAL
 from worlddp.policy.mpc import RecedingChunkMPC
 from worlddp.runs.builders import build_subgoal_model
@@ -208,7 +209,8 @@ def worlddp_method(cfg: DictConfig) -> Method:
     scheduler = SubgoalScheduler(
         source, trained.encoder, steps, behind_ratio=cfg.behind_ratio, scored=scored_objects(cfg.task)
     )
-    policy = HierarchicalPolicy(scheduler, executor)
+    hold = GoalHold(scored_objects(cfg.task)) if cfg.hold_at_goal else None
+    policy = HierarchicalPolicy(scheduler, executor, hold)
     info = (
         _label(cfg)
         | _planner_info(planner_cfg)
@@ -219,6 +221,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
             "behind_ratio": cfg.behind_ratio,
             "leave_placed": cfg.leave_placed,
             "grasp_first": cfg.grasp_first,
+            "hold_at_goal": cfg.hold_at_goal,
             "stages": stages,
             "policy_horizon": trained.policy.cfg.horizon,
             "contact": wm.contact_head is not None,

@@ -467,9 +467,10 @@ class ObservationEncoder(TensorDictModuleBase):
 
 class HierarchicalPolicy(TensorDictSequential):
     """Observation encoder -> subgoal scheduler (planner) -> diffusion-policy executor tracking the subgoal,
-    the two levels reading the states the head encoded once."""
+    the two levels reading the states the head encoded once; optionally -> ``hold`` (``GoalHold``: a zero
+    action at the goal), which reads them too."""
 
-    def __init__(self, scheduler: SubgoalScheduler, executor: ChunkExecutor):
+    def __init__(self, scheduler: SubgoalScheduler, executor: ChunkExecutor, hold: TensorDictModuleBase | None = None):
         if executor.goal_key != SUBGOAL:
             raise ValueError(f"the executor must track the scheduler's subgoal: build it with goal_key={SUBGOAL}")
         if scheduler.encoder is not executor.encoder:
@@ -477,11 +478,14 @@ class HierarchicalPolicy(TensorDictSequential):
                 "the scheduler and the executor must share one state encoder: the policy's head encodes for both"
             )
         executor.read_observed(NEW_SUBGOAL)
-        head = ObservationEncoder(scheduler.encoder, [scheduler, executor])
-        super().__init__(head, scheduler, executor)
-        self.head, self.scheduler, self.executor = head, scheduler, executor
+        levels = [scheduler, executor] + ([] if hold is None else [hold])
+        head = ObservationEncoder(scheduler.encoder, levels)
+        super().__init__(head, *levels)
+        self.head, self.scheduler, self.executor, self.hold = head, scheduler, executor, hold
 
     def primer(self) -> TensorDictPrimer:
-        """The policy state of both levels as env specs (zeros at reset), for ``env.append_transform``."""
+        """The policy state of both levels and the hold as env specs (zeros at reset), for ``env.append_transform``."""
         specs = dict(self.executor.primer().primers.items(True, True)) | self.scheduler.specs()
+        if self.hold is not None:
+            specs |= self.hold.specs()
         return TensorDictPrimer(specs, default_value=0.0, expand_specs=True)
