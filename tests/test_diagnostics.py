@@ -13,6 +13,7 @@ from worlddp.eval.diagnostics import (
     scored_names,
     summarise_diagnostics,
 )
+from worlddp.eval.harness import summarise
 from worlddp.policy.keys import PLAN_RATIO, TRACKING
 
 
@@ -83,6 +84,53 @@ def test_a_failed_episode_is_put_at_the_level_its_figures_point_at():
     summary = summarise_diagnostics(records)
     assert abs(summary["median_final_over_initial"] - 0.5) < 1e-9 and summary["success_any_step"] == 1 / 3
     assert summary["failures"] == {"planning": 1, "world model": 1}
+    assert summary["undone"] == 1, "the planning failure was at its goal at some step"
     # the episode without the key (an older record) counts in neither group
     assert (summary["episodes_start_contact"], summary["success_start_contact"]) == (1, 0.0)
     assert (summary["episodes_start_free"], summary["success_start_free"]) == (1, 1.0)
+
+
+def _scene_episode(drawer: tuple[float, float], window: tuple[float, float]) -> TensorDict:
+    """A two-step scene episode: drawer and window (start, goal) positions, neither moving."""
+    state = {
+        keys.BUTTON_STATES: torch.zeros(2, 2, dtype=torch.long),
+        keys.GOAL_BUTTON_STATES: torch.zeros(2, 2, dtype=torch.long),
+        keys.DRAWER_POS: torch.full((2, 1), drawer[0]),
+        keys.GOAL_DRAWER_POS: torch.full((2, 1), drawer[1]),
+        keys.WINDOW_POS: torch.full((2, 1), window[0]),
+        keys.GOAL_WINDOW_POS: torch.full((2, 1), window[1]),
+    }
+    after = state | {keys.SUCCESS: torch.zeros(2, 1, dtype=torch.bool)}
+    return TensorDict(state | {keys.CONTACT: torch.zeros(2, 5, dtype=torch.bool), "next": after}, batch_size=[2])
+
+
+def test_scene_episodes_say_which_way_drawer_and_window_slide_and_success_is_split_by_it():
+    opening = episode_diagnostics(_scene_episode((-0.02, -0.16), (0.1, 0.1)), "scene-direct")
+    closing = episode_diagnostics(_scene_episode((-0.1, 0.0), (0.2, 0.0)), "scene-direct")
+    assert (opening["drawer_opens"], opening["window_opens"]) == (True, False), "drawer open: -0.16 m"
+    assert (closing["drawer_opens"], closing["window_opens"]) == (False, False), "window open: 0.2 m"
+    grasps = dict.fromkeys(
+        [
+            "grasp_attempts",
+            "grasps_held",
+            "grasp_corrections",
+            "grasp_correction_steps",
+            "grasp_looks_nothing_in_reach",
+        ],
+        0,
+    )
+    common = grasps | {
+        "grasp_attempt_offsets": [],
+        "success_ogbench": False,
+        "buttons_match": False,
+        "plan_seconds": [],
+    }
+    records = [
+        opening | common | {"category": "drawer", "success": False, "failure_level": "world model"},
+        closing | common | {"category": "drawer", "success": True, "failure_level": None},
+        closing | common | {"category": "window", "success": True, "failure_level": None},
+    ]
+    summary = summarise(records, "scene-direct", 0)
+    assert (summary["success_drawer_open"], summary["episodes_drawer_open"]) == (0.0, 1)
+    assert (summary["success_drawer_close"], summary["success_window_close"]) == (1.0, 1.0)
+    assert (summary["success_window_open"], summary["episodes_window_open"]) == (None, 0)

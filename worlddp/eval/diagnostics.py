@@ -65,6 +65,10 @@ def episode_diagnostics(episode: TensorDictBase, task: str) -> dict:
         "success_any_step": bool(episode["next", keys.SUCCESS].any()),
         "start_contact": bool(episode[0].get(keys.CONTACT).any()),
     }
+    if get_task(task).is_scene:  # which way the goal slides each (drawer open: -0.16 m; window open: 0.2 m)
+        first = episode[0]
+        out["drawer_opens"] = bool(first[keys.GOAL_DRAWER_POS].item() < first[keys.DRAWER_POS].item())
+        out["window_opens"] = bool(first[keys.GOAL_WINDOW_POS].item() > first[keys.WINDOW_POS].item())
     tracking = episode.get(TRACKING, None)
     if tracking is not None:
         ended = tracking.abs().sum(-1) > 0

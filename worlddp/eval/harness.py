@@ -232,6 +232,11 @@ def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
             rows = [r for r in records if r["category"] == category]
             out[f"success_{category}"] = rate(rows, "success") if rows else None
             out[f"episodes_{category}"] = len(rows)
+        for name in ("drawer", "window"):  # opening needs the handle held, closing only a push
+            for way, opens in (("open", True), ("close", False)):
+                rows = [r for r in records if r["category"] == name and r[f"{name}_opens"] is opens]
+                out[f"success_{name}_{way}"] = rate(rows, "success") if rows else None
+                out[f"episodes_{name}_{way}"] = len(rows)
     if task == "scene-composite":
         out["button_press"] = rate(records, "buttons_match")
     out |= summarise_diagnostics(records) | summarise_grasps(records)
