@@ -181,3 +181,39 @@ def test_imagined_goals_are_the_world_models_predictions_from_the_real_chunk(tin
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert json.loads((tmp_path / "dp" / "metrics.json").read_text())["imagined_goals"] == str(tiny_runs.dynamics)
+
+
+def test_a_policy_starts_from_another_runs_weights_only_on_its_slot_cache_and_shape(tiny_runs, tmp_path):
+    from worlddp.data.slots import run_slot_card
+    from worlddp.runs.builders import build_policy
+    from worlddp.runs.reading import load_run, run_config
+    from worlddp.train.policy_stage import start_from
+
+    cfg = run_config(tiny_runs.policy)
+    card = run_slot_card(cfg)
+    _, trained = load_run(tiny_runs.policy, lambda c: build_policy(c, card), "policy")
+    fresh = build_policy(cfg, card)
+    assert not start_from(cfg, card, fresh), "no init_from: a fresh policy"
+    cfg.policy.init_from = str(tiny_runs.policy)
+    assert start_from(cfg, card, fresh)
+    for name, value in trained.state_dict().items():
+        assert torch.equal(fresh.state_dict()[name], value), f"{name} (the EMA weights and normaliser included)"
+    cfg.policy.hidden = 64
+    with pytest.raises(ValueError, match="give the same policy"):
+        start_from(cfg, card, build_policy(cfg, card))
+    result = run_script(
+        "recipes/train.py",
+        "stage=policy",
+        f"data={tiny_runs.data}",
+        f"slots={tiny_runs.slots}",
+        "batch_size=4",
+        "train.steps=2",
+        "train.eval_every=2",
+        "policy.horizon=8",
+        "policy.hidden=32",
+        "policy.depth=1",
+        f"policy.init_from={tiny_runs.policy}",
+        f"hydra.run.dir={tmp_path / 'more'}",
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads((tmp_path / "more" / "metrics.json").read_text())["init_from"] == str(tiny_runs.policy)

@@ -9,3 +9,4 @@ inference_steps: 10   # DDIM steps at sampling time
 ema_decay: 0.9999     # max EMA decay (warm-up power 0.75); the EMA weights sample in eval
 imagined_goals: null  # a stage=dynamics run: a fraction of the goals are its predictions (not in the paper; README)
 imagined_fraction: 0.5
+init_from: null       # a stage=policy run on the same slot cache and of this shape: start from its weights

@@ -10,6 +10,9 @@ the goal slots of a fraction ``policy.imagined_fraction`` of each training batch
 prediction of the goal frame from the current slots and the real actions in between: the subgoals the
 hierarchy hands the policy are such predictions, blurrier than real frames, and a policy trained on
 real frames alone does not reach them (README, "WorldDP").
+
+With ``policy.init_from=RUN`` (a ``stage=policy`` run on the same cache and of the same shape) training
+starts from that run's weights under this run's own schedule: more steps without paying for the first ones.
 """
 
 from __future__ import annotations
@@ -97,9 +100,32 @@ def imagined_goals(cfg: DictConfig, slot_card: dict) -> ImaginedGoals | None:
     return ImaginedGoals(model, cfg.policy.imagined_fraction)
 
 
+def start_from(cfg: DictConfig, slot_card: dict, policy: DiffusionPolicy) -> bool:
+    """``policy.init_from``: fill ``policy`` with the weights (EMA and normaliser too) of that stage=policy
+    run, checked to share the slot cache and the policy's shape. Whether it did."""
+    run = cfg.policy.get("init_from")
+    if run is None:
+        return False
+    other = run_config(run, "policy")
+    if not same_path(other.data, cfg.data) or other.slots != cfg.slots:
+        raise ValueError(
+            f"policy.init_from={run} was trained on {other.data} slots {other.slots}, this policy on "
+            f"{cfg.data} slots {cfg.slots}: start from a policy of the same slot cache"
+        )
+    _, trained = load_run(run, lambda c: build_policy(c, slot_card), "policy")
+    if trained.cfg != policy.cfg:
+        raise ValueError(
+            f"policy.init_from={run} is a {trained.cfg}, this run builds a {policy.cfg}: "
+            "give the same policy.* settings"
+        )
+    policy.load_state_dict(trained.state_dict())
+    return True
+
+
 def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     data, slot_card = open_slot_data(cfg)
     policy = build_policy(cfg, slot_card)
+    initialised = not cfg.resume and start_from(cfg, slot_card, policy)
     imagine = imagined_goals(cfg, slot_card)
     horizon = policy.cfg.horizon
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
@@ -110,7 +136,8 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     ]
     chunks = torch.cat([b[dk.ACTION_CHUNK] for b in fitting])
     real = ~torch.cat([b[dk.ACTION_IS_PAD] for b in fitting])
-    policy.normalizer.fit(chunks[real], torch.cat([pair_context(b) for b in fitting]))
+    if not initialised:  # a started policy keeps the normaliser it was trained with
+        policy.normalizer.fit(chunks[real], torch.cat([pair_context(b) for b in fitting]))
     mean_chunk = chunks.mean(0)  # (H, 5), padding included: the best constant chunk
     buffer.set_rng(generator)
     split = data.held_out_split
@@ -142,5 +169,6 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
         "horizon": horizon,
         "val_pairs": VAL_BATCHES * cfg.batch_size,
         "imagined_goals": cfg.policy.get("imagined_goals"),
+        "init_from": cfg.policy.get("init_from"),
     }
     return finish_run(trainer, cfg, out_dir, "policy", extra)
