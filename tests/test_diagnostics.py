@@ -129,8 +129,12 @@ def test_scene_episodes_say_which_way_drawer_and_window_slide_and_success_is_spl
         opening | common | {"category": "drawer", "success": False, "failure_level": "world model"},
         closing | common | {"category": "drawer", "success": True, "failure_level": None},
         closing | common | {"category": "window", "success": True, "failure_level": None},
+        closing
+        | common
+        | {"category": "button", "success": True, "failure_level": None, "initial_distance": [0, 1, 0, 0]},
     ]
     summary = summarise(records, "scene-direct", 0)
     assert (summary["success_drawer_open"], summary["episodes_drawer_open"]) == (0.0, 1)
     assert (summary["success_drawer_close"], summary["success_window_close"]) == (1.0, 1.0)
     assert (summary["success_window_open"], summary["episodes_window_open"]) == (None, 0)
+    assert (summary["episodes_button_0"], summary["success_button_1"]) == (0, 1.0), "the button whose state differs"

@@ -232,6 +232,10 @@ def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
             rows = [r for r in records if r["category"] == category]
             out[f"success_{category}"] = rate(rows, "success") if rows else None
             out[f"episodes_{category}"] = len(rows)
+        for button in (0, 1):  # the button a button episode toggles (its distance at the start: 1)
+            rows = [r for r in records if r["category"] == "button" and r["initial_distance"][button] > 0]
+            out[f"success_button_{button}"] = rate(rows, "success") if rows else None
+            out[f"episodes_button_{button}"] = len(rows)
         for name in ("drawer", "window"):  # opening needs the handle held, closing only a push
             for way, opens in (("open", True), ("close", False)):
                 rows = [r for r in records if r["category"] == name and r[f"{name}_opens"] is opens]

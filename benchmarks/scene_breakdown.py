@@ -1,0 +1,79 @@
+"""Scene-direct evaluations broken down by what each episode asks: which button it toggles, and which way
+it slides the drawer or the window (opening needs the handle held, closing only a push); beside them the
+episodes that were at their goal at some step and not at the end.
+
+    python benchmarks/scene_breakdown.py EVAL_RUN [EVAL_RUN ...]
+
+Each EVAL_RUN is a recipes/evaluate.py run of task=scene-direct; the slide directions of runs recorded
+before the diagnostics had them are read from the start and goal states of the suite their metrics.json names.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from timing import print_table
+
+import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from worlddp.envs import get_task
+from worlddp.envs.entities import SLIDE_JOINTS
+from worlddp.envs.suites import load_suite
+from worlddp.eval.harness import summarise
+
+COLUMNS = ["button_0", "button_1", "drawer_open", "drawer_close", "window_open", "window_close"]
+
+
+def slide_addresses() -> dict[str, int]:
+    """The qpos address of the drawer's and the window's slide joint in the scene."""
+    simulator = get_task("scene-direct").make_simulator(image_size=64, look="fast")  # compiled, never rendered
+    try:
+        return {name: int(simulator.model.joint(joint).qposadr[0]) for name, joint in SLIDE_JOINTS.items()}
+    finally:
+        simulator.close()
+
+
+def with_directions(records: list[dict], suite_path: str, address: dict[str, int]) -> list[dict]:
+    """The records, each with ``drawer_opens`` and ``window_opens`` (from its suite episode where missing)."""
+    suite = load_suite(suite_path, "scene-direct")
+    out = []
+    for record in records:
+        episode = suite[record["episode"]]
+        start, goal = episode.start.qpos, episode.goal.qpos
+        out.append(
+            {
+                "drawer_opens": bool(goal[address["drawer"]] < start[address["drawer"]]),  # open: -0.16 m
+                "window_opens": bool(goal[address["window"]] > start[address["window"]]),  # open: 0.2 m
+            }
+            | record
+        )
+    return out
+
+
+def cell(summary: dict, name: str) -> str:
+    n = summary[f"episodes_{name}"]
+    return "-" if n == 0 else f"{round(summary[f'success_{name}'] * n)}/{n}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    args = parser.parse_args()
+    address = slide_addresses()
+    rows = []
+    for run in args.runs:
+        metrics = json.loads((run / "metrics.json").read_text())
+        if metrics["task"] != "scene-direct":
+            raise SystemExit(f"{run} evaluated {metrics['task']}: give scene-direct evaluations")
+        records = with_directions(metrics["per_episode"], metrics["suite"], address)
+        summary = summarise(records, "scene-direct", 0)
+        undone = sum(r["success_any_step"] and not r["success"] for r in records)
+        rows.append(
+            [run.name, f"{summary['success']:.0%}"] + [cell(summary, name) for name in COLUMNS] + [undone, len(records)]
+        )
+    print_table(["run", "success", *COLUMNS, "at the goal once, not at the end", "episodes"], rows)
+
+
+if __name__ == "__main__":
+    main()
