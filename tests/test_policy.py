@@ -8,6 +8,7 @@ import json
 import pytest
 import torch
 import torch.nn as nn
+from omegaconf import OmegaConf
 
 from worlddp.modules.diffusion import (
     DiffusionPolicy,
@@ -143,6 +144,25 @@ def test_policy_training_reports_chunk_errors_and_the_dp_recipe_evaluates(tiny_r
     assert "| success |" in (tmp_path / "eval" / "results.md").read_text()
 
 
+def _train_tiny_policy(tiny_runs, run_dir, *overrides: str) -> None:
+    """A two-step stage=policy run of the tiny runs' shape on their slot cache."""
+    result = run_script(
+        "recipes/train.py",
+        "stage=policy",
+        f"data={tiny_runs.data}",
+        f"slots={tiny_runs.slots}",
+        "batch_size=4",
+        "train.steps=2",
+        "train.eval_every=2",
+        "policy.horizon=8",
+        "policy.hidden=32",
+        "policy.depth=1",
+        *overrides,
+        f"hydra.run.dir={run_dir}",
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+
+
 def test_imagined_goals_are_the_world_models_predictions_from_the_real_chunk(tiny_runs, tmp_path):
     from worlddp.data import keys as dk
     from worlddp.data.dataset import PlayData
@@ -165,21 +185,7 @@ def test_imagined_goals_are_the_world_models_predictions_from_the_real_chunk(tin
             pairs[SLOTS][:, None], latents[:, None], pairs[dk.GOAL_OFFSET][:, None].float()
         )[:, 0]
     assert torch.allclose(imagined, expected) and not torch.allclose(imagined, real)
-    result = run_script(
-        "recipes/train.py",
-        "stage=policy",
-        f"data={tiny_runs.data}",
-        f"slots={tiny_runs.slots}",
-        "batch_size=4",
-        "train.steps=2",
-        "train.eval_every=2",
-        "policy.horizon=8",
-        "policy.hidden=32",
-        "policy.depth=1",
-        f"policy.imagined_goals={tiny_runs.dynamics}",
-        f"hydra.run.dir={tmp_path / 'dp'}",
-    )
-    assert result.returncode == 0, result.stderr[-2000:]
+    _train_tiny_policy(tiny_runs, tmp_path / "dp", f"policy.imagined_goals={tiny_runs.dynamics}")
     assert json.loads((tmp_path / "dp" / "metrics.json").read_text())["imagined_goals"] == str(tiny_runs.dynamics)
 
 
@@ -198,22 +204,9 @@ def test_a_policy_starts_from_another_runs_weights_only_on_its_slot_cache_and_sh
     assert start_from(cfg, card, fresh)
     for name, value in trained.state_dict().items():
         assert torch.equal(fresh.state_dict()[name], value), f"{name} (the EMA weights and normaliser included)"
-    cfg.policy.hidden = 64
     with pytest.raises(ValueError, match="give the same policy"):
-        start_from(cfg, card, build_policy(cfg, card))
-    result = run_script(
-        "recipes/train.py",
-        "stage=policy",
-        f"data={tiny_runs.data}",
-        f"slots={tiny_runs.slots}",
-        "batch_size=4",
-        "train.steps=2",
-        "train.eval_every=2",
-        "policy.horizon=8",
-        "policy.hidden=32",
-        "policy.depth=1",
-        f"policy.init_from={tiny_runs.policy}",
-        f"hydra.run.dir={tmp_path / 'more'}",
-    )
-    assert result.returncode == 0, result.stderr[-2000:]
+        start_from(cfg, card, build_policy(OmegaConf.merge(cfg, {"policy": {"hidden": 64}}), card))
+    with pytest.raises(ValueError, match="give a stage=policy run of the same slot cache"):
+        start_from(OmegaConf.merge(cfg, {"slots": "another"}), card, fresh)
+    _train_tiny_policy(tiny_runs, tmp_path / "more", f"policy.init_from={tiny_runs.policy}")
     assert json.loads((tmp_path / "more" / "metrics.json").read_text())["init_from"] == str(tiny_runs.policy)

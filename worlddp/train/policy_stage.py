@@ -85,17 +85,26 @@ class ImaginedGoals:
         return pairs
 
 
-def imagined_goals(cfg: DictConfig, slot_card: dict) -> ImaginedGoals | None:
-    """``policy.imagined_goals``: the world model of that dynamics run, checked to share the slot cache."""
-    run = cfg.policy.get("imagined_goals")
+def run_on_this_cache(cfg: DictConfig, option: str, stage: str) -> str | None:
+    """The run ``policy.<option>`` names (None if none), refused unless it is a ``stage`` run trained on
+    this run's slot cache."""
+    run = cfg.policy.get(option)
     if run is None:
         return None
-    dyn_cfg = run_config(run, "dynamics")
-    if not same_path(dyn_cfg.data, cfg.data) or dyn_cfg.slots != cfg.slots:
+    other = run_config(run, stage)
+    if not same_path(other.data, cfg.data) or other.slots != cfg.slots:
         raise ValueError(
-            f"policy.imagined_goals={run} was trained on {dyn_cfg.data} slots {dyn_cfg.slots}, this policy on "
-            f"{cfg.data} slots {cfg.slots}: train both on the same slot cache"
+            f"policy.{option}={run} was trained on {other.data} slots {other.slots}, this policy on "
+            f"{cfg.data} slots {cfg.slots}: give a stage={stage} run of the same slot cache"
         )
+    return run
+
+
+def imagined_goals(cfg: DictConfig, slot_card: dict) -> ImaginedGoals | None:
+    """``policy.imagined_goals``: the world model of that dynamics run on the same slot cache."""
+    run = run_on_this_cache(cfg, "imagined_goals", "dynamics")
+    if run is None:
+        return None
     _, model = load_run(run, lambda c: build_world_model(c, slot_card), "dynamics")
     return ImaginedGoals(model, cfg.policy.imagined_fraction)
 
@@ -103,15 +112,9 @@ def imagined_goals(cfg: DictConfig, slot_card: dict) -> ImaginedGoals | None:
 def start_from(cfg: DictConfig, slot_card: dict, policy: DiffusionPolicy) -> bool:
     """``policy.init_from``: fill ``policy`` with the weights (EMA and normaliser too) of that stage=policy
     run, checked to share the slot cache and the policy's shape. Whether it did."""
-    run = cfg.policy.get("init_from")
+    run = run_on_this_cache(cfg, "init_from", "policy")
     if run is None:
         return False
-    other = run_config(run, "policy")
-    if not same_path(other.data, cfg.data) or other.slots != cfg.slots:
-        raise ValueError(
-            f"policy.init_from={run} was trained on {other.data} slots {other.slots}, this policy on "
-            f"{cfg.data} slots {cfg.slots}: start from a policy of the same slot cache"
-        )
     _, trained = load_run(run, lambda c: build_policy(c, slot_card), "policy")
     if trained.cfg != policy.cfg:
         raise ValueError(
