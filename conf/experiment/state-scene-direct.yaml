@@ -18,5 +18,8 @@ policy: [policy=dp40, policy.hidden=128, policy.depth=4, policy.dropout=0.0, bat
 evaluate_wm: [planner_horizon=2]                           # the scene's planner: 2 x 33 steps
 # The paper's terminal cost here: with the running cost (state-cube-single.yaml) scene-direct scored 30 % against 34 %
 # (README, "A cost on every imagined frame").
-evaluate: [workers=2, videos=0, planner.optim_steps=10]
+# Holding at the goal (not in the paper; conf/evaluate.yaml): on ssd3's models 38 -> 48 % (5 episodes gained, none
+# lost; docs/entity-track.md, "Where scene-direct fails"). On composite (also_evaluate) it holds only where every scored
+# object is nearer its goal than the success tolerances (with this play's token scales): not measured there.
+evaluate: [workers=2, videos=0, planner.optim_steps=10, hold_at_goal=true]
 also_evaluate: [scene-composite]
