@@ -3,8 +3,10 @@
 The paper plans once and plays the plan's subgoals; our episodes run a fixed budget in an MPC loop, which
 keeps acting after the goal is reached and can undo it (a button pressed a second time, a window slid on).
 With the hold, wherever the observed states put every scored object at its goal the action is replaced by
-a zero one, so the arm stays where it is (OGBench's actions are deltas); it plays again as soon as an
-object leaves its goal. Success is still judged at the episode's end.
+a zero one; it plays again as soon as an object leaves its goal. Success is still judged at the episode's
+end. OGBench's actions are deltas from the measured pose, so a zero action stops the arm but does not fix
+a pose against a contact pushing it: resting on a button, it can slide (episode 32 of ssd3's scene-direct
+test suite slid 2.8 cm onto the other button, README "Holding at the goal").
 """
 
 from __future__ import annotations
