@@ -17,12 +17,12 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
 
 from worlddp.envs import keys, make_env
+from worlddp.envs.simulator import TRANSLATION_PER_UNIT
 from worlddp.eval.grasps import correction_picture, correction_steps, grasp_diagnostics, summarise_grasps
 from worlddp.policy.grasp import (
     CORRECTED,
     NOTHING_IN_REACH,
     OFFSET,
-    TRANSLATION_SCALE,
     GraspCorrected,
     GraspCorrection,
     GraspCorrectionConfig,
@@ -41,7 +41,7 @@ def _lowered_sim(env, offset_xy, height=0.025):
         pinch = sim.data.site_xpos[sim._env._pinch_site_id].copy()
         if pinch[2] <= height + 0.002:
             break
-        sim.step(np.array([0.0, 0.0, max(-1.0, (height - pinch[2]) / TRANSLATION_SCALE), 0.0, -1.0]))
+        sim.step(np.array([0.0, 0.0, max(-1.0, (height - pinch[2]) / TRANSLATION_PER_UNIT), 0.0, -1.0]))
     cube = pinch[:2] + np.asarray(offset_xy)
     sim.data.joint("object_joint_0").qpos[:] = [*cube, 0.02, 1.0, 0.0, 0.0, 0.0]
     sim.data.qvel[:] = 0.0
@@ -89,7 +89,7 @@ def test_the_correction_moves_an_offset_gripper_to_the_cube_centre_within_its_bo
     assert bool(rollout[keys.WRIST_REQUEST][0]) and actions[0].abs().sum() == 0, "first it holds still and looks"
     moves = rollout[CORRECTED].squeeze(-1)
     assert moves.any(), "then it moves"
-    step = actions[moves][:, :2].norm(dim=-1) * TRANSLATION_SCALE
+    step = actions[moves][:, :2].norm(dim=-1) * TRANSLATION_PER_UNIT
     assert (step <= CFG.max_step + 1e-6).all(), "each corrective move is bounded"
     assert not rollout[NOTHING_IN_REACH].any()
     first = int(moves.nonzero()[0])
@@ -123,7 +123,7 @@ def test_a_gripper_high_over_the_cube_is_lowered_to_the_grasp_height_and_closes_
     descent = -float(rollout[first][OFFSET][2])
     true_descent = float(rollout[first][keys.EE_POS][2]) - 0.02  # the cube's centre: 2 cm over the table
     assert abs(descent - true_descent) < 0.002, "the wrist view gives the descent to the grasp height to 2 mm"
-    dz = -rollout["action"][moves][:, 2] * TRANSLATION_SCALE
+    dz = -rollout["action"][moves][:, 2] * TRANSLATION_PER_UNIT
     assert (dz > 0).all() and (dz <= CFG.max_step + 1e-6).all(), "bounded moves down, never up"
     assert int(moves.sum()) + 1 <= CFG.max_steps
     settled = rollout[last]["next"]

@@ -8,6 +8,7 @@ import torch
 import torch.nn as nn
 from tensordict import TensorDict
 
+from worlddp.envs.simulator import TRANSLATION_PER_UNIT
 from worlddp.modules.dynamics import ActionEncoder, ActionEncoderConfig, CDiTConfig
 from worlddp.planning import (
     PARTICLES,
@@ -25,7 +26,6 @@ from worlddp.planning import (
 )
 from worlddp.planning.latent_env import COST, HISTORY, LatentEnv
 from worlddp.planning.seeds import (
-    POSITION_PER_UNIT,
     WORKSPACE,
     KeypointSeeds,
     latin_hypercube,
@@ -288,7 +288,7 @@ def test_keypoint_seeds_cover_the_workspace_and_lead_the_end_effector_to_their_k
     chunks = seeds.raw_chunks(ee)  # (2, 10, 3, 30, 5)
     torch.manual_seed(1)
     keypoints = latin_hypercube(10, low, high, (2,))
-    reached = ee[:, None] + chunks[..., :3].sum((2, 3)) * POSITION_PER_UNIT
+    reached = ee[:, None] + chunks[..., :3].sum((2, 3)) * TRANSLATION_PER_UNIT
     assert torch.allclose(reached, keypoints, atol=1e-5)
     assert set(chunks[..., 4].unique().tolist()) <= {-1.0, 1.0} and chunks[..., 3].abs().max() <= 1
     assert seeds(ee).shape == (2, 10, 3, 32)

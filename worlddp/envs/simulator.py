@@ -26,6 +26,8 @@ LOOKS = ("faithful", "fast")
 MIN_IMAGE_SIZE = 16
 MAX_IMAGE_SIZE = 1024
 SCENE_LIGHT_DIFFUSE = 0.6  # stable-worldmodel's scene light (OGBench default 0.7)
+TRANSLATION_PER_UNIT = 0.05  # metres of end-effector motion per unit of an action's dx, dy, dz (OGBench's
+#                             action scale: (0.05 m, 0.05 m, 0.05 m, 0.3 rad, 1.0) per step)
 _GRIPPER_BODY_PREFIX = "ur5e/robotiq/"
 _GEOM_TYPE = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing arrays with the enum is elementwise Python
 

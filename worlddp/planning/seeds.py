@@ -22,12 +22,11 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
+from worlddp.envs.simulator import TRANSLATION_PER_UNIT
 from worlddp.modules.dynamics import ActionEncoder
 
-# OGBench manipspace: the end effector is clipped to this box (metres) and action units are scaled
-# by (0.05 m, 0.05 m, 0.05 m, 0.3 rad, 1.0) per step (ogbench/manipspace/envs/manipspace_env.py).
+# OGBench manipspace: the end effector is clipped to this box (metres; ogbench/manipspace/envs/manipspace_env.py).
 WORKSPACE = ((0.25, -0.35, 0.02), (0.6, 0.35, 0.35))
-POSITION_PER_UNIT = 0.05
 
 
 def latin_hypercube(n: int, low: torch.Tensor, high: torch.Tensor, batch: tuple[int, ...] = ()) -> torch.Tensor:
@@ -72,7 +71,7 @@ class KeypointSeeds(nn.Module):
         batch, m, t = ee_pos.shape[:-1], self.num_seeds, self.horizon
         keypoints = latin_hypercube(m, self.low, self.high, batch)  # (*B, M, 3)
         leg = (keypoints - ee_pos.unsqueeze(-2)) / t  # (*B, M, 3): every leg of a path is the same
-        move = (leg / (self.gap * POSITION_PER_UNIT)).clamp(-1, 1)  # per-step action units
+        move = (leg / (self.gap * TRANSLATION_PER_UNIT)).clamp(-1, 1)  # per-step action units
         move = move[..., None, None, :].expand(*batch, m, t, self.gap, 3)
         dev = ee_pos.device
         if self.reference is not None:

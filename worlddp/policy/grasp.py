@@ -31,12 +31,12 @@ from torchrl.data import Unbounded
 from torchrl.envs import Compose, TensorDictPrimer
 
 from worlddp.envs import get_task, keys
+from worlddp.envs.simulator import TRANSLATION_PER_UNIT
 from worlddp.envs.wrist import WristCamera, back_project
 from worlddp.policy.flat import flat_reader, write_flat
 
 ACTION = "action"
 GRIPPER = 4  # the action's gripper entry: +1 closes, -1 opens (a change of the closure)
-TRANSLATION_SCALE = 0.05  # metres of end-effector motion per unit of the action's dx, dy, dz (OGBench)
 
 IDLE, CORRECTING, CLOSING, RELEASED = 0, 1, 2, 3
 PHASE = ("gc", "phase")  # (1,): IDLE; CORRECTING (holding the closing back: looking, moving); CLOSING (closing
@@ -178,8 +178,8 @@ class GraspCorrection(TensorDictModuleBase):
         wanted = self.cfg.gain * offset
         horizontal = wanted[:2] * min(1.0, self.cfg.max_step / max(float(wanted[:2].norm()), 1e-12))
         action = torch.zeros_like(like)
-        action[:2] = horizontal / TRANSLATION_SCALE
-        action[2] = wanted[2].clamp(min=-self.cfg.max_step) / TRANSLATION_SCALE
+        action[:2] = horizontal / TRANSLATION_PER_UNIT
+        action[2] = wanted[2].clamp(min=-self.cfg.max_step) / TRANSLATION_PER_UNIT
         return action
 
     def _aligned(self, offset: torch.Tensor) -> bool:

@@ -30,7 +30,8 @@ TRACKING = ("hl", "tracking")  # (2,): at the step a subgoal's tracking ended, (
 PLAN_RATIO = ("hl", "plan_ratio")  # (1,): at a planning step, the plan's last imagined frame's target-slot cost / the
 #                                    observed frame's (below 1: the plan nears the goal in imagination); 0 elsewhere,
 #                                    and where the targets were already placed (no distance left to shrink)
-HOLDING = ("hl", "holding")  # (1,): the goal hold zeroed this step's action (worlddp.policy.hold)
+HOLDING = ("hl", "holding")  # (1,): the goal hold replaced this step's action (worlddp.policy.hold)
+HELD_POS = ("hl", "held_pos")  # (3,): the end-effector position the hold keeps, where the goal was reached
 NEW_SUBGOAL = (
     "hl",
     "new_subgoal",
