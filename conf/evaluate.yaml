@@ -41,7 +41,8 @@ grasp_first: false    # worlddp, entity states: from a start where the contact h
                       # its grasp first (a cube held where it lies; the scene: a button's top or a handle reached),
                       # every object where it is (worlddp.planning.grasp_goal; not in the paper)
 hold_at_goal: false   # worlddp: where the observed states put every scored object at its goal (within a tenth of
-                      # its start distance), a zero action: the arm holds still (worlddp.policy.hold; not in the paper)
+                      # its start distance), the arm keeps the pose where the goal was reached (worlddp.policy.hold;
+                      # not in the paper)
 stages: null          # worlddp: per-stage cost targets (null: the task's, e.g. one cube at a time)
 replan_every: null    # DP actions played per chunk before resampling (null: worlddp 10, closed loop on each subgoal;
                       # dp and hecrl the whole chunk)
