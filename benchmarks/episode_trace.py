@@ -18,8 +18,7 @@ import torch
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.data.entity_states import task_layout
 from worlddp.envs import keys
-from worlddp.eval.harness import rerun_episode
-from worlddp.eval.methods import build_method, episode_budget, episode_suite
+from worlddp.eval.methods import EpisodeRerun
 from worlddp.pipeline.dry_run import composed
 from worlddp.planning.grasp_goal import GraspGoal
 from worlddp.policy.keys import HOLDING, PLAN_SECONDS, PLANNED
@@ -38,10 +37,9 @@ def main() -> None:
     args, overrides = parser.parse_known_args()
     cfg = composed("evaluate", overrides)
     torch.set_num_threads(cfg.threads)
-    method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
     encoder = load_trained_policy(cfg.policy_run).encoder
     reach = GraspGoal(encoder, task_layout(cfg.task))
-    episode = rerun_episode(method, suite, episode_budget(cfg, suite), args.episode, cfg.seed)
+    episode = EpisodeRerun.from_config(cfg)(args.episode)
     raw = episode[keys.ENTITY_STATE]  # (T, E, 9)
     wanted = reach.reach_positions(raw)[:, args.object]  # (T, 3)
     holding = episode.get(HOLDING, torch.zeros(len(raw), 1, dtype=torch.bool))

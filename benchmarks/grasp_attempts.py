@@ -21,8 +21,7 @@ from pipeline_runs import evaluation_config
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before mujoco is imported)
 from worlddp.envs import keys
 from worlddp.eval.grasps import HIGH, NEAR, attempt_steps, grasp_diagnostics, summarise_grasps
-from worlddp.eval.harness import rerun_episode
-from worlddp.eval.methods import build_method, episode_budget, episode_suite
+from worlddp.eval.methods import EpisodeRerun
 
 
 def main() -> None:
@@ -35,12 +34,11 @@ def main() -> None:
     torch.set_num_threads(1)
     run = Path(args.run).resolve()
     cfg = evaluation_config(run, args.task, args.overrides)
-    method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
-    budget = episode_budget(cfg, suite)
+    rerun = EpisodeRerun.from_config(cfg)
     start, stop = map(int, args.episodes.split(":"))
     records = []
     for index in range(start, stop):
-        episode = rerun_episode(method, suite, budget, index, cfg.seed)
+        episode = rerun(index)
         record = grasp_diagnostics(episode, args.task)
         for t, (horizontal, height) in zip(attempt_steps(episode).tolist(), record["grasp_attempt_offsets"]):
             print(f"episode {index:2d} step {t:3d}: {horizontal * 100:5.1f} cm aside, {height * 100:5.1f} cm above")

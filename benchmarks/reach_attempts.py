@@ -23,8 +23,7 @@ from timing import print_table
 import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.data.entity_states import task_layout
 from worlddp.envs import keys
-from worlddp.eval.harness import rerun_episode
-from worlddp.eval.methods import build_method, episode_budget, episode_suite
+from worlddp.eval.methods import EpisodeRerun
 from worlddp.pipeline.dry_run import composed
 from worlddp.planning import PlannerConfig
 from worlddp.planning.grasp_goal import HELD, REACHED, GraspGoal, is_grasp_plan
@@ -38,14 +37,13 @@ def main() -> None:
     args, overrides = parser.parse_known_args()
     cfg = composed("evaluate", overrides)
     torch.set_num_threads(cfg.threads)
-    method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
-    budget = episode_budget(cfg, suite)
+    rerun = EpisodeRerun.from_config(cfg)
     cost = load_world_model(cfg.dynamics_run, cfg.contact_run).latent_env(PlannerConfig()).cost
     encoder = load_trained_policy(cfg.policy_run).encoder
     reach = GraspGoal(encoder, task_layout(cfg.task))
     rows = []
     for index in (int(i) for i in args.episodes.split(",")):
-        episode = rerun_episode(method, suite, budget, index, cfg.seed)
+        episode = rerun(index)
         raw = episode[keys.ENTITY_STATE]  # (T, E, 9)
         chosen = episode[CHOSEN][:, 0]  # (T,)
         steps = torch.arange(len(chosen))
@@ -59,7 +57,7 @@ def main() -> None:
         rows.append(
             [
                 index,
-                suite[index].category,
+                rerun.suite[index].category,
                 bool(episode[-1]["next", keys.SUCCESS]),
                 f"{int((plans & reaching).sum())} / {int(plans.sum())}",
                 int(reaching.sum()),

@@ -23,8 +23,7 @@ import torch
 from pipeline_runs import evaluation_config
 
 import worlddp  # noqa: F401, I001  (first: sets MUJOCO_GL before mujoco is imported)
-from worlddp.eval.harness import rerun_episode
-from worlddp.eval.methods import build_method, episode_budget, episode_suite
+from worlddp.eval.methods import EpisodeRerun
 from worlddp.policy.grasp import graspable_entities
 from worlddp.policy.keys import PLAN_START, PLANNED
 
@@ -35,15 +34,14 @@ POSITION = slice(0, 3)  # the robot's and each cube's x, y, z columns (worlddp.e
 
 def first_plans(cfg, episodes: range) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """(start features (E, 9), subgoal features (T, E, 9)) of each episode's first plan, in world units."""
-    method, suite = build_method(cfg), episode_suite(cfg, cfg.task)
-    encoder = method.policy.scheduler.encoder
+    rerun = EpisodeRerun.from_config(cfg)
+    encoder = rerun.method.policy.scheduler.encoder
     if not hasattr(encoder, "scale"):
         raise SystemExit("this diagnostic reads entity states: give a pipeline run of the entity-state track")
-    budget = episode_budget(cfg, suite)
     to_world = encoder.features
     plans = []
     for index in episodes:
-        step = rerun_episode(method, suite, budget, index, cfg.seed, steps=1)[0]
+        step = rerun(index, steps=1)[0]
         plans.append((to_world(step[PLAN_START]), to_world(step[PLANNED])))
     return plans
 

@@ -13,9 +13,10 @@
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
+from dataclasses import dataclass, fields, replace
 
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from torchrl.envs import Compose
 
 from worlddp.data.entity_states import task_layout
@@ -30,7 +31,7 @@ from worlddp.envs.suites import (
     generate_suite,
     load_suite,
 )
-from worlddp.eval.harness import Method
+from worlddp.eval.harness import Method, rerun_episode
 from worlddp.modules.state_encoders import EntityStateEncoder
 from worlddp.planning import PlannerConfig, make_planner
 from worlddp.planning.grasp_goal import GraspGoal
@@ -88,6 +89,25 @@ def episode_budget(cfg: DictConfig, suite: EpisodeSuite) -> int:
     if suite.kind == "trajectory":
         return 2 * int(suite.provenance["offset"])
     return get_task(suite.task).budget
+
+
+@dataclass
+class EpisodeRerun:
+    """The method and suite an evaluate config builds, to re-run its episodes one at a time in this process
+    as the evaluation ran them (the diagnostics under ``benchmarks/``): ``rerun(index, steps=None)``."""
+
+    method: Method
+    suite: EpisodeSuite
+    budget: int
+    seed: int
+
+    @classmethod
+    def from_config(cls, cfg: DictConfig) -> EpisodeRerun:
+        suite = episode_suite(cfg, cfg.task)
+        return cls(build_method(cfg), suite, episode_budget(cfg, suite), int(cfg.seed))
+
+    def __call__(self, index: int, steps: int | None = None) -> TensorDictBase:
+        return rerun_episode(self.method, self.suite, self.budget, index, self.seed, steps)
 
 
 def _subgoal_images(cfg: DictConfig):
