@@ -1,11 +1,13 @@
-"""Scene-direct evaluations broken down by what each episode asks: which button it toggles, and which way
-it slides the drawer or the window (opening needs the handle held, closing only a push); beside them the
-episodes that were at their goal at some step and not at the end.
+"""Scene evaluations broken down by what each episode asks: which button it toggles (scene-direct), and
+which way it slides the drawer or the window (opening needs the handle held, closing only a push); beside
+them the button press (scene-composite) and the episodes that were at their goal at some step and not at
+the end.
 
     python benchmarks/scene_breakdown.py EVAL_RUN [EVAL_RUN ...]
 
-Each EVAL_RUN is a recipes/evaluate.py run of task=scene-direct; the slide directions of runs recorded
-before the diagnostics had them are read from the start and goal states of the suite their metrics.json names.
+Each EVAL_RUN is a recipes/evaluate.py run of task=scene-direct or task=scene-composite (one table per
+task); the slide directions of runs recorded before the diagnostics had them are read from the start and
+goal states of the suite their metrics.json names.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from worlddp.envs.entities import SLIDE_JOINTS
 from worlddp.envs.suites import load_suite
 from worlddp.eval.harness import summarise
 
-COLUMNS = ["button_0", "button_1", "drawer_open", "drawer_close", "window_open", "window_close"]
+SLIDES = ["drawer_open", "drawer_close", "window_open", "window_close"]
+COLUMNS = {"scene-direct": ["button_0", "button_1", *SLIDES], "scene-composite": SLIDES}
 
 
 def slide_addresses() -> dict[str, int]:
@@ -34,9 +37,9 @@ def slide_addresses() -> dict[str, int]:
         simulator.close()
 
 
-def with_directions(records: list[dict], suite_path: str, address: dict[str, int]) -> list[dict]:
+def with_directions(records: list[dict], suite_path: str, task: str, address: dict[str, int]) -> list[dict]:
     """The records, each with ``drawer_opens`` and ``window_opens`` (from its suite episode where missing)."""
-    suite = load_suite(suite_path, "scene-direct")
+    suite = load_suite(suite_path, task)
     out = []
     for record in records:
         episode = suite[record["episode"]]
@@ -56,23 +59,35 @@ def cell(summary: dict, name: str) -> str:
     return "-" if n == 0 else f"{round(summary[f'success_{name}'] * n)}/{n}"
 
 
+def row(run: Path, metrics: dict, address: dict[str, int]) -> list:
+    """One run's cells: success, each kind of episode's successes, the button press, the goals lost."""
+    task = metrics["task"]
+    records = with_directions(metrics["per_episode"], metrics["suite"], task, address)
+    summary = summarise(records, task, 0)
+    undone = sum(r["success_any_step"] and not r["success"] for r in records)
+    press = [f"{summary['button_press']:.0%}"] if task == "scene-composite" else []
+    cells = [cell(summary, name) for name in COLUMNS[task]]
+    return [run.name, f"{summary['success']:.0%}", *cells, *press, undone, len(records)]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     args = parser.parse_args()
     address = slide_addresses()
-    rows = []
+    rows: dict[str, list[list]] = {task: [] for task in COLUMNS}
     for run in args.runs:
         metrics = json.loads((run / "metrics.json").read_text())
-        if metrics["task"] != "scene-direct":
-            raise SystemExit(f"{run} evaluated {metrics['task']}: give scene-direct evaluations")
-        records = with_directions(metrics["per_episode"], metrics["suite"], address)
-        summary = summarise(records, "scene-direct", 0)
-        undone = sum(r["success_any_step"] and not r["success"] for r in records)
-        rows.append(
-            [run.name, f"{summary['success']:.0%}"] + [cell(summary, name) for name in COLUMNS] + [undone, len(records)]
-        )
-    print_table(["run", "success", *COLUMNS, "at the goal once, not at the end", "episodes"], rows)
+        if metrics["task"] not in COLUMNS:
+            raise SystemExit(f"{run} evaluated {metrics['task']}: give scene-direct or scene-composite evaluations")
+        rows[metrics["task"]].append(row(run, metrics, address))
+    for task, task_rows in rows.items():
+        if task_rows:
+            press = ["button press"] if task == "scene-composite" else []
+            print(f"\n{task}\n")
+            print_table(
+                ["run", "success", *COLUMNS[task], *press, "at the goal once, not at the end", "episodes"], task_rows
+            )
 
 
 if __name__ == "__main__":

@@ -138,3 +138,6 @@ def test_scene_episodes_say_which_way_drawer_and_window_slide_and_success_is_spl
     assert (summary["success_drawer_close"], summary["success_window_close"]) == (1.0, 1.0)
     assert (summary["success_window_open"], summary["episodes_window_open"]) == (None, 0)
     assert (summary["episodes_button_0"], summary["success_button_1"]) == (0, 1.0), "the button whose state differs"
+    composite = summarise(records[:3], "scene-composite", 0)  # the same split where a button unlocks the slide
+    assert (composite["success_drawer_open"], composite["success_drawer_close"]) == (0.0, 1.0)
+    assert (composite["episodes_window_close"], composite["button_press"]) == (1, 0.0)

@@ -236,13 +236,14 @@ def summarise(records: list[dict], task: str, num_cubes: int) -> dict:
             rows = [r for r in records if r["category"] == "button" and r["initial_distance"][button] > 0]
             out[f"success_button_{button}"] = rate(rows, "success") if rows else None
             out[f"episodes_button_{button}"] = len(rows)
+    if task == "scene-composite":
+        out["button_press"] = rate(records, "buttons_match")
+    if task in ("scene-direct", "scene-composite"):
         for name in ("drawer", "window"):  # opening needs the handle held, closing only a push
             for way, opens in (("open", True), ("close", False)):
                 rows = [r for r in records if r["category"] == name and r[f"{name}_opens"] is opens]
                 out[f"success_{name}_{way}"] = rate(rows, "success") if rows else None
                 out[f"episodes_{name}_{way}"] = len(rows)
-    if task == "scene-composite":
-        out["button_press"] = rate(records, "buttons_match")
     out |= summarise_diagnostics(records) | summarise_grasps(records)
     plans = [s for r in records for s in r["plan_seconds"]]
     out["plans"] = len(plans)
