@@ -21,6 +21,7 @@ evaluate_wm: [planner_horizon=2]                           # the scene's planner
 # Holding at the goal (not in the paper; conf/evaluate.yaml): on ssd3's models 38 -> 48 % (5 episodes gained, none
 # lost; docs/entity-track.md, "Where scene-direct fails"), 50 % since the hold keeps the pose (one more gained, none
 # lost; "A hold that keeps the pose"). On composite (also_evaluate) it holds only where every scored
-# object is nearer its goal than the success tolerances (with this play's token scales): not measured there.
+# object is nearer its goal than the success tolerances (with this play's token scales): on ssd3's models
+# it held in the four solved episodes only (8 %; "Scene-composite with the experiment's present settings").
 evaluate: [workers=2, videos=0, planner.optim_steps=10, hold_at_goal=true]
 also_evaluate: [scene-composite]
