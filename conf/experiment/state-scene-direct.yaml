@@ -12,6 +12,8 @@ dynamics: [batch_size=64, threads=1, dynamics.window=100, dynamics.hidden=128, d
 # The contact head: 10 000 steps (21 passes over the play, the paper trains 10; 55 s). At cube-single's 1 000 its
 # recall at 0.5 on the held-out play is 0.00 for the buttons, 0.58 drawer, 0.15 window, touched in 1-3 % of the frames;
 # at 10 000, 0.72 / 0.79 / 0.77 / 0.61 (benchmarks/contact_recall.py --contact).
+# Chosen again on the validation suites of both scene tasks (ssd3, with the hold): 10 + 2 of 40 against 9 + 0
+# at 1 000 (docs/entity-track.md, "The scene's contact head chosen on validation suites").
 contact: [batch_size=256, threads=1, train.steps=10000, train.eval_every=2500]
 policy: [policy=dp40, policy.hidden=128, policy.depth=4, policy.dropout=0.0, batch_size=64, threads=1, train.steps=3000,
          train.lr=3e-3, train.final_lr=1e-6, train.weight_decay=1e-6, train.eval_every=1000]   # as state-cube-single's
