@@ -35,6 +35,8 @@ steps_per_subgoal: null  # env steps each subgoal is tracked (null: worlddp the 
                          # action stands for; hecrl the DP's horizon, one chunk each)
 behind_ratio: 0.5     # worlddp: replan from the observation when a subgoal's tracking ends farther from it than
                       # this fraction of the move it asked for (null: never; the plan's subgoals run out first)
+skip_placed: null     # worlddp: plan past the stages whose objects are all placed (within 0.1 of the largest start
+                      # distance; null: the task's, on for cube-triple only; not in the paper)
 leave_placed: false   # worlddp: once the object the contact term asks to touch is placed (within 0.1 of its start
                       # distance), ask for no contact instead (not in the paper: its reference keeps asking)
 grasp_first: false    # worlddp, entity states: from a start where the contact head sees the object free, plan towards

@@ -152,6 +152,26 @@ def test_placed_cubes_are_skipped():
     assert source._next_unplaced(0, goal, goal, 0, start_distance) == 0, "all placed: the stage stands"
 
 
+@pytest.mark.parametrize("skip_placed", [False, True])
+def test_composite_plans_past_placed_buttons_only_with_skip_placed(skip_placed):
+    source = tiny_worlddp("scene-composite", skip_placed=skip_placed).scheduler.source
+    goal = torch.zeros(1, 7, DIM)  # robot, background, cube, button_0, button_1, drawer, window
+    slots = goal.clone()
+    slots[:, 5] += 1.0  # the buttons match the goal; the drawer does not
+    _, mask, stage = source(
+        slots,
+        goal,
+        torch.zeros(1, dtype=torch.long),  # the buttons' stage is next
+        torch.zeros(1, 3),
+        torch.zeros(1, 3),
+        torch.zeros(1, dtype=torch.long),
+        torch.ones(1, 5),
+    )
+    planned = [5, 6] if skip_placed else [3, 4]  # the slides' tokens, or the buttons'
+    assert mask[0].nonzero().flatten().tolist() == planned
+    assert stage.tolist() == ([1] if skip_placed else [0])
+
+
 @pytest.mark.parametrize("leave_placed", [False, True])
 def test_a_placed_object_is_left_alone_only_with_leave_placed(leave_placed):
     source = tiny_worlddp("cube-single", leave_placed=leave_placed).scheduler.source

@@ -147,6 +147,7 @@ def test_the_entity_state_pipeline_renders_nothing_and_reports_worlddp_and_dp(tm
     assert (
         metrics["object_states"]
         and metrics["plans"] >= 1
+        and metrics["skip_placed"] is False  # null: only cube-triple skips its placed stages
         and not list((root / "eval-cube-single-trajectory-worlddp-pf").glob("*.gif"))
     )
     assert (root / "evaluate_wm" / "rollout.png").exists() and "| WorldDP |" in (root / "report.md").read_text()

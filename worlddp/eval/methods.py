@@ -156,6 +156,11 @@ def _stages(cfg: DictConfig, wm: TrainedWorldModel) -> list:
     return list(cfg.stages) if cfg.stages is not None else DEFAULT_STAGES[cfg.task]
 
 
+def _skip_placed(cfg: DictConfig) -> bool:
+    """Whether the stages whose objects are all placed are skipped: the config's, else only cube-triple's."""
+    return cfg.skip_placed if cfg.skip_placed is not None else cfg.task == "cube-triple"
+
+
 def _grasp_goal(cfg: DictConfig, trained: TrainedPolicy) -> GraspGoal | None:
     """``grasp_first``'s grasp (cubes) and reach (buttons, handles) states, on the entity-state track only
     (they read object positions from entity tokens)."""
@@ -213,7 +218,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
         stages,
         wm.seeds(planner_cfg),
         len(get_task(cfg.task).objects),
-        skip_placed=cfg.task == "cube-triple",
+        skip_placed=_skip_placed(cfg),
         leave_placed=cfg.leave_placed,
         grasp_goal=_grasp_goal(cfg, trained),
     )
@@ -239,6 +244,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
             "steps_per_subgoal": steps,
             "replan_every": replan_every,
             "behind_ratio": cfg.behind_ratio,
+            "skip_placed": _skip_placed(cfg),
             "leave_placed": cfg.leave_placed,
             "grasp_first": cfg.grasp_first,
             "hold_at_goal": cfg.hold_at_goal,
