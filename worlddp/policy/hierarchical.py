@@ -124,7 +124,8 @@ class PlannedSubgoals(nn.Module):
         stages: per stage, the cost's target; "most_changed" is the object chosen once per episode.
         seeds: optional keypoint seeds for the particle filter (read ``ee_pos``).
         num_objects: the task's objects (needed for states without object slots: patches).
-        skip_placed: stages whose target objects are already placed are skipped (cube-triple).
+        skip_placed: stages whose target objects are already placed are skipped (the recipe: cube-triple
+            unless ``skip_placed`` says otherwise).
         leave_placed: once the object the contact term asks to touch is placed, it asks for no contact
             at all (not in the paper, whose one-hot reference keeps rewarding contact with an object
             already at its goal, and so plans that push it off again or toggle a button back).
