@@ -213,12 +213,13 @@ def worlddp_method(cfg: DictConfig) -> Method:
     env = wm.latent_env(planner_cfg)
     stages = _stages(cfg, wm)
     steps = cfg.steps_per_subgoal or planner_cfg.gap
+    skip_placed = _skip_placed(cfg)
     source = PlannedSubgoals(
         make_planner(planner_cfg, env),
         stages,
         wm.seeds(planner_cfg),
         len(get_task(cfg.task).objects),
-        skip_placed=_skip_placed(cfg),
+        skip_placed=skip_placed,
         leave_placed=cfg.leave_placed,
         grasp_goal=_grasp_goal(cfg, trained),
     )
@@ -244,7 +245,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
             "steps_per_subgoal": steps,
             "replan_every": replan_every,
             "behind_ratio": cfg.behind_ratio,
-            "skip_placed": _skip_placed(cfg),
+            "skip_placed": skip_placed,
             "leave_placed": cfg.leave_placed,
             "grasp_first": cfg.grasp_first,
             "hold_at_goal": cfg.hold_at_goal,
