@@ -24,12 +24,12 @@ from worlddp.data.entity_states import task_layout
 from worlddp.data.slots import open_slots
 from worlddp.data.windows import fixed_batches, window_moves
 from worlddp.envs import get_task
+from worlddp.eval.phantoms import CARRIED, phantom
 from worlddp.modules.oce import SLOTS
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
 from worlddp.planning.grasp_goal import ROBOT_SLOT
 from worlddp.runs.loaders import load_world_model
 
-SLID, STILL = 0.05, 0.01  # m: a slide moved more than SLID was pulled or pushed; less than STILL, it stayed
 SLIDES = ("drawer", "window")
 BATCH = 64
 
@@ -82,7 +82,7 @@ def main() -> None:
             column = FIRST_OBJECT_SLOT + index  # the slide's token; its first feature is its position (m)
             real = (end[:, column, 0] - start[:, column, 0]).abs()  # (W,)
             imagined = (predicted[:, column, 0] - start[:, column, 0]).abs()
-            slid, phantom = real > SLID, (imagined > SLID) & (real < STILL)
+            slid, phantoms = real > CARRIED, phantom(imagined, real)  # the thresholds of phantom carries
             rows.append(
                 [
                     gap,
@@ -92,8 +92,8 @@ def main() -> None:
                     cm(imagined[slid]),
                     cm(handle_gap(end[slid], layout, index)),
                     cm(handle_gap(predicted[slid], layout, index)),
-                    int(phantom.sum()),
-                    cm(handle_gap(predicted[phantom], layout, index)),
+                    int(phantoms.sum()),
+                    cm(handle_gap(predicted[phantoms], layout, index)),
                 ]
             )
     print(f"{wm.task}, held-out moves of {args.dynamics}'s play data ({data.root})")
