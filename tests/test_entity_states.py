@@ -55,7 +55,8 @@ from worlddp.policy.hierarchical import (
     SubgoalScheduler,
     scored_objects,
 )
-from worlddp.policy.keys import PLAN_SECONDS, SUBGOAL, TARGET
+from worlddp.policy.keys import PLAN_LENGTH, PLAN_SECONDS, PLANNED, SUBGOAL, SUBGOAL_STEPS, TARGET
+from worlddp.policy.time_scales import TimeScaledSubgoals, slide_objects
 from worlddp.runs.loaders import load_state_encoder
 
 
@@ -489,7 +490,8 @@ def test_grasp_first_plans_a_free_cube_towards_its_grasp_and_a_held_one_towards_
     slots[:, 2, :3] = torch.tensor([0.4, 0.1, 0.02])  # the cube; its goal is at the origin
     slots[1, 0, :3], slots[1, 0, 5] = slots[1, 2, :3], GRASP_CLOSURE  # row 1: the gripper holds it
     zeros = torch.zeros(2, dtype=torch.long)
-    _, masks, stages = source(slots, goal, zeros, torch.zeros(2, 3), torch.zeros(2, 3), zeros, torch.ones(2, 1))
+    plan = source(slots, goal, zeros, torch.zeros(2, 3), torch.zeros(2, 3), zeros, torch.ones(2, 1))
+    masks, stages = plan.target, plan.stage
     planned_goal = starts[0][GOAL_SLOTS]
     assert torch.allclose(planned_goal[0], GraspGoal(encoder)(slots[:1], zeros[:1])[0])
     assert torch.equal(planned_goal[1], goal[1]), "a held cube is planned towards the goal"
@@ -511,7 +513,7 @@ def test_grasp_first_on_the_scene_plans_a_reach_to_the_object_that_differs_from_
     window = spec.objects.index("window")
     goal[0, 2 + window, 0] = 0.2  # the goal: the window open
     zero, chosen = torch.zeros(1, dtype=torch.long), torch.tensor([window])
-    _, masks, _ = source(slots, goal, zero, torch.zeros(1, 3), torch.zeros(1, 3), chosen, torch.ones(1, 5))
+    masks = source(slots, goal, zero, torch.zeros(1, 3), torch.zeros(1, 3), chosen, torch.ones(1, 5)).target
     assert torch.allclose(starts[0][GOAL_SLOTS], reach(slots, torch.tensor([window])))
     assert is_grasp_plan(masks).tolist() == [True]
 
@@ -547,7 +549,7 @@ def test_a_reach_plan_ends_at_the_reach_position_though_the_contact_head_sees_no
     goal = slots.clone()
     goal[:, 2 + drawer, 0] = -0.1  # the goal: the drawer open
     zeros, chosen = torch.zeros(2, dtype=torch.long), torch.full((2,), drawer)
-    _, masks, _ = source(slots, goal, zeros, torch.zeros(2, 3), torch.zeros(2, 3), chosen, torch.ones(2, 5))
+    masks = source(slots, goal, zeros, torch.zeros(2, 3), torch.zeros(2, 3), chosen, torch.ones(2, 5)).target
     assert is_grasp_plan(masks).tolist() == [True, False], "at the handle, the goal is planned for"
 
 
@@ -598,6 +600,71 @@ def test_grasp_first_is_refused_without_a_contact_term_and_with_the_image_target
     blind = ParticleFilterPlanner(LatentEnv(cdit, n - 2, ObjectCentricCost(), latent_dim=4, gap=5), 2, 1, 8, 2)
     with pytest.raises(ValueError, match="give a contact run"):
         PlannedSubgoals(blind, ["all"], grasp_goal=grasp)
+
+
+def _time_scaled_worlddp(task: str, encoder: EntityStateEncoder, layout: EntityLayout) -> HierarchicalPolicy:
+    """The tiny entity-state policy with a second planner (3 moves of 1 step) while a slide is touched, the
+    first one's 2 subgoals tracked 3 steps each elsewhere."""
+    tiny = tiny_state_worlddp(task, encoder)
+    far = tiny.scheduler.source
+    n = len(get_task(task).entities)
+    cdit = CDiT(
+        CDiTConfig(num_slots=n, slot_dim=ENTITY_WIDTH, latent_dim=4, depth=1, heads=2, max_context=1, hidden=16)
+    )
+    near_env = LatentEnv(cdit, n - 2, far.planner.env.cost, latent_dim=4, gap=1)
+    near = PlannedSubgoals(ParticleFilterPlanner(near_env, 3, 1, 8, 2), DEFAULT_STAGES[task])
+    source = TimeScaledSubgoals(far, near, 3, 1, slide_objects(get_task(task).objects), GraspGoal(encoder, layout))
+    scheduler = SubgoalScheduler(source, encoder, 3, scored=scored_objects(task))
+    return HierarchicalPolicy(scheduler, tiny.executor)
+
+
+@pytest.mark.parametrize("touched_after", [2, 99])
+def test_subgoals_switch_to_the_short_time_scale_at_the_observation_that_sees_a_handle_touched(
+    touched_after, monkeypatch
+):
+    task = "scene-direct"
+    spec, encoder = get_task(task), _unit_encoder(task)
+    policy = _time_scaled_worlddp(task, encoder, _scene_layout(spec))
+    drawer = spec.objects.index("drawer")
+    touched = [False]
+
+    def contact(slots):
+        probs = torch.zeros(*slots.shape[:-2], len(spec.objects))
+        probs[..., drawer] = float(touched[0])
+        return probs
+
+    monkeypatch.setattr(policy.scheduler.source.far.planner.env.cost, "contact_probs", contact)
+    calls = []
+
+    def touch_after(env, td):
+        calls.append(None)
+        touched[0] = len(calls) > touched_after
+
+    env = make_env(task, seed=0, budget=10, render=False)
+    env.append_transform(policy.primer())
+    rollout = env.rollout(10, policy, callback=touch_after)
+    env.close()
+    planned = (rollout[PLAN_SECONDS].squeeze(-1) > 0).nonzero().flatten().tolist()
+    steps, length = rollout[SUBGOAL_STEPS].flatten().tolist(), rollout[PLAN_LENGTH].flatten().tolist()
+    if touched_after == 2:
+        assert planned == [0, 3, 6, 9], "touched from step 3's observation on: a 3 x 1-step plan each 3 steps"
+        assert steps == [3] * 3 + [1] * 7 and length == [2] * 3 + [3] * 7
+    else:
+        assert planned == [0, 6] and steps == [3] * 10 and length == [2] * 10, "never touched: 2 x 3-step plans"
+    assert torch.equal(rollout[PLANNED][0][2], rollout[PLANNED][0][1]), "the shorter plan repeats its last subgoal"
+    assert episode_diagnostics(rollout, task)["plan_steps"] == [steps[t] for t in planned]
+
+
+def test_time_scaled_subgoals_are_refused_without_a_slide_or_with_a_near_scale_not_shorter():
+    task = "scene-direct"
+    spec, encoder = get_task(task), _unit_encoder(task)
+    source = tiny_state_worlddp(task, encoder).scheduler.source
+    reach = GraspGoal(encoder, _scene_layout(spec))
+    with pytest.raises(ValueError, match="no drawer or window"):
+        TimeScaledSubgoals(source, source, 33, 16, slide_objects(get_task("cube-triple").objects), reach)
+    with pytest.raises(ValueError, match="must be shorter than the far one"):
+        TimeScaledSubgoals(source, source, 16, 16, slide_objects(spec.objects), reach)
+    assert slide_objects(spec.objects) == [spec.objects.index("drawer"), spec.objects.index("window")]
 
 
 def test_the_report_puts_the_four_tasks_in_the_papers_layout_beside_its_numbers():

@@ -158,7 +158,7 @@ def test_composite_plans_past_placed_buttons_only_with_skip_placed(skip_placed):
     goal = torch.zeros(1, 7, DIM)  # robot, background, cube, button_0, button_1, drawer, window
     slots = goal.clone()
     slots[:, 5] += 1.0  # the buttons match the goal; the drawer does not
-    _, mask, stage = source(
+    plan = source(
         slots,
         goal,
         torch.zeros(1, dtype=torch.long),  # the buttons' stage is next
@@ -167,6 +167,7 @@ def test_composite_plans_past_placed_buttons_only_with_skip_placed(skip_placed):
         torch.zeros(1, dtype=torch.long),
         torch.ones(1, 5),
     )
+    mask, stage = plan.target, plan.stage
     planned = [5, 6] if skip_placed else [3, 4]  # the slides' tokens, or the buttons'
     assert mask[0].nonzero().flatten().tolist() == planned
     assert stage.tolist() == ([1] if skip_placed else [0])

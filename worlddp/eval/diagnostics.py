@@ -28,7 +28,7 @@ from tensordict import TensorDictBase
 
 from worlddp.envs import get_task, keys
 from worlddp.planning.grasp_goal import is_grasp_plan
-from worlddp.policy.keys import HOLDING, PLAN_RATIO, PLAN_SECONDS, TARGET, TRACKING
+from worlddp.policy.keys import HOLDING, PLAN_RATIO, PLAN_SECONDS, SUBGOAL_STEPS, TARGET, TRACKING
 
 PLAN_RATIO_OK = 0.5
 TRACKING_RATIO_OK = 1.0
@@ -79,6 +79,9 @@ def episode_diagnostics(episode: TensorDictBase, task: str) -> dict:
     seconds, target = episode.get(PLAN_SECONDS, None), episode.get(TARGET, None)
     if seconds is not None and target is not None:  # planned subgoals: which plans were grasp-first's
         out["grasp_plans"] = int(is_grasp_plan(target[seconds.squeeze(-1) > 0]).sum())
+    steps = episode.get(SUBGOAL_STEPS, None)
+    if seconds is not None and steps is not None:  # each plan's env steps per subgoal (two with slide_gap)
+        out["plan_steps"] = steps[seconds.squeeze(-1) > 0].flatten().tolist()
     holding = episode.get(HOLDING, None)
     if holding is not None:  # the goal hold (worlddp.policy.hold): steps whose action it zeroed
         out["held_steps"] = int(holding.sum())
@@ -122,6 +125,9 @@ def summarise_diagnostics(records: list[dict]) -> dict:
     out["median_plan_ratio"] = statistics.median(plans) if plans else None
     if any("grasp_plans" in r for r in records):
         out["grasp_plans"] = sum(r.get("grasp_plans", 0) for r in records)
+    if any("plan_steps" in r for r in records):  # plans per time scale, {steps per subgoal: plans}
+        steps = [k for r in records for k in r.get("plan_steps", [])]
+        out["plans_by_steps"] = {k: steps.count(k) for k in sorted(set(steps))}
     if any("held_steps" in r for r in records):
         out["episodes_held"] = sum(r.get("held_steps", 0) > 0 for r in records)
     levels = [r["failure_level"] for r in records if r.get("failure_level")]

@@ -49,6 +49,7 @@ from worlddp.policy.hierarchical import (
 from worlddp.policy.hold import GoalHold
 from worlddp.policy.keys import SUBGOAL
 from worlddp.policy.mpc import RecedingChunkMPC
+from worlddp.policy.time_scales import TimeScaledSubgoals, slide_objects
 from worlddp.runs.builders import build_subgoal_model
 from worlddp.runs.loaders import load_pixel_decoder, load_trained_policy, load_world_model
 from worlddp.runs.reading import load_run, run_config
@@ -206,23 +207,46 @@ def _planner_info(planner_cfg: PlannerConfig) -> dict:
     }
 
 
+def _slide_planner(cfg: DictConfig, planner_cfg: PlannerConfig, trained: TrainedPolicy) -> PlannerConfig | None:
+    """``slide_gap``'s planner: the configured one with that gap and ``slide_horizon`` moves (None: off)."""
+    if cfg.slide_gap is None:
+        return None
+    if not isinstance(trained.encoder, EntityStateEncoder):
+        raise ValueError(
+            "slide_gap sees a handle touched through entity tokens: use an entity-state run (states=entities), "
+            "or set slide_gap=null"
+        )
+    if cfg.steps_per_subgoal is not None:
+        raise ValueError("slide_gap tracks each subgoal for its planner's gap: leave steps_per_subgoal=null")
+    return replace(planner_cfg, gap=int(cfg.slide_gap), planning_horizon=int(cfg.slide_horizon))
+
+
 def worlddp_method(cfg: DictConfig) -> Method:
     trained, wm = _policy(cfg), _world_model(cfg)
     _same_states(wm, trained)
     planner_cfg = PlannerConfig.from_config(cfg.planner)
-    env = wm.latent_env(planner_cfg)
     stages = _stages(cfg, wm)
     steps = cfg.steps_per_subgoal or planner_cfg.gap
     skip_placed = _skip_placed(cfg)
-    source = PlannedSubgoals(
-        make_planner(planner_cfg, env),
-        stages,
-        wm.seeds(planner_cfg),
-        len(get_task(cfg.task).objects),
-        skip_placed=skip_placed,
-        leave_placed=cfg.leave_placed,
-        grasp_goal=_grasp_goal(cfg, trained),
-    )
+    grasp_goal = _grasp_goal(cfg, trained)
+
+    def planned(config: PlannerConfig) -> PlannedSubgoals:
+        return PlannedSubgoals(
+            make_planner(config, wm.latent_env(config)),
+            stages,
+            wm.seeds(config),
+            len(get_task(cfg.task).objects),
+            skip_placed=skip_placed,
+            leave_placed=cfg.leave_placed,
+            grasp_goal=grasp_goal,
+        )
+
+    source = planned(planner_cfg)
+    slide_cfg = _slide_planner(cfg, planner_cfg, trained)
+    if slide_cfg is not None:
+        reach = grasp_goal or GraspGoal(trained.encoder, task_layout(cfg.task))
+        slides = slide_objects(get_task(cfg.task).objects)
+        source = TimeScaledSubgoals(source, planned(slide_cfg), steps, slide_cfg.gap, slides, reach)
     replan_every = cfg.replan_every or min(DEFAULT_REPLAN_EVERY, trained.policy.cfg.horizon)
     executor = ChunkExecutor(
         trained.policy,
@@ -243,6 +267,8 @@ def worlddp_method(cfg: DictConfig) -> Method:
         | {
             "gap": planner_cfg.gap,
             "steps_per_subgoal": steps,
+            "slide_gap": cfg.slide_gap,
+            "slide_horizon": cfg.slide_horizon if cfg.slide_gap is not None else None,
             "replan_every": replan_every,
             "behind_ratio": cfg.behind_ratio,
             "skip_placed": skip_placed,

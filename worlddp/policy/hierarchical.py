@@ -15,6 +15,8 @@ source is swappable: ``GeneratedSubgoals`` (a diffusion model proposing one subg
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 import torch.nn as nn
 from tensordict import TensorDictBase
@@ -52,12 +54,14 @@ from worlddp.policy.keys import (
     OBSERVED_GOAL,
     PLAN_RATIO,
     PLAN_SECONDS,
+    PLAN_LENGTH,
     PLAN_START,
     PLANNED,
     STAGE,
     START_DISTANCE,
     STEP,
     SUBGOAL,
+    SUBGOAL_STEPS,
     TARGET,
     TRACKING,
 )
@@ -113,6 +117,26 @@ def imagined_over_observed(
 def slot_distance(slots: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """(..., N, d) -> (...): mean squared distance over every slot."""
     return (slots - goal).pow(2).mean((-1, -2))
+
+
+class SubgoalPlan(NamedTuple):
+    """A subgoal source's answer for R rows: the subgoals (R, T, N, d), the target masks their cost looked
+    at (R, N) and the stages planned for (R,); where rows differ in time scale (``TimeScaledSubgoals``),
+    each row's number of subgoals (R,), the later frames repeating its last, and the env steps each of its
+    subgoals is tracked (R,). None: all T, and the scheduler's ``steps_per_subgoal``."""
+
+    frames: torch.Tensor
+    target: torch.Tensor
+    stage: torch.Tensor
+    length: torch.Tensor | None = None
+    steps: torch.Tensor | None = None
+
+
+def reached_objects(cost, grasp_goal: GraspGoal, slots: torch.Tensor) -> torch.Tensor:
+    """(R, N, d) observed slots -> (R, O) bool: the objects the contact head sees held (where the cost has
+    one), or whose reach position the end effector is at (``GraspGoal.at_reach``: buttons and handles)."""
+    at_reach = grasp_goal.at_reach(slots)
+    return (cost.contact_probs(slots) > HELD) | at_reach if cost.uses_contact else at_reach
 
 
 class PlannedSubgoals(nn.Module):
@@ -177,11 +201,9 @@ class PlannedSubgoals(nn.Module):
                 return stage + offset
         return stage
 
-    def forward(
-        self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Subgoals (R, T, N, d), target masks (R, N) and the stages planned for (R,) of R rows at their
-        next stages (R,), with the episode's chosen object (R,) and start distances (R, O)."""
+    def forward(self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance) -> SubgoalPlan:
+        """The plans of R rows at their next stages (R,), with the episode's chosen object (R,) and start
+        distances (R, O)."""
         stage = stage.clone()
         if self.skip_placed:
             for i in range(len(slots)):
@@ -201,12 +223,11 @@ class PlannedSubgoals(nn.Module):
         start = planning_start(slots[:, None], goal, mask, ref)
         if self.seeds is not None:
             start.set(INIT_MEANS, self.seeds(ee_pos, slots))
-        return self.planner(start)[SUBGOALS], mask, stage - grasping.long()  # a grasp plan leaves the stage to come
+        subgoals = self.planner(start)[SUBGOALS]
+        return SubgoalPlan(subgoals, mask, stage - grasping.long())  # a grasp plan leaves the stage to come
 
     def _reached(self, slots: torch.Tensor) -> torch.Tensor:
-        """(R, N, d) observed slots -> (R, O) bool: the objects the contact head sees held, or whose reach
-        position the end effector is at (``GraspGoal.at_reach``: the scene's buttons and handles)."""
-        return (self.planner.env.cost.contact_probs(slots) > HELD) | self.grasp_goal.at_reach(slots)
+        return reached_objects(self.planner.env.cost, self.grasp_goal, slots)
 
     def _needs_grasp(self, slots: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
         """(R,) bool: grasp-first rows whose object to touch (``ref``, one-hot) is not reached."""
@@ -232,23 +253,23 @@ class GeneratedSubgoals(nn.Module):
         super().__init__()
         self.generator, self.inference_steps = generator.eval(), inference_steps
 
-    def forward(
-        self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, slots, goal, stage, ee_pos, ee_vel, chosen, start_distance) -> SubgoalPlan:
         subgoal = self.generator.sample(policy_context(slots, goal, ee_pos, ee_vel), self.inference_steps)  # (R, N, d)
-        return subgoal[:, None], torch.ones(slots.shape[:-1], device=slots.device), stage
+        return SubgoalPlan(subgoal[:, None], torch.ones(slots.shape[:-1], device=slots.device), stage)
 
 
 class SubgoalScheduler(TensorDictModuleBase):
     """Asks its subgoal source for new subgoals when they run out and exposes the current one at
-    ``("hl", "subgoal")``; each subgoal is tracked for ``steps_per_subgoal`` env steps.
+    ``("hl", "subgoal")``; each subgoal is tracked for ``steps_per_subgoal`` env steps, or for the steps
+    its plan gives (``SubgoalPlan.steps``: ``TimeScaledSubgoals``).
 
     It reads the states the policy's ``ObservationEncoder`` wrote (``needs_observation`` says where). When
     a subgoal's tracking ends, the observed states' distance to that subgoal is
     written at ``("hl", "tracking")`` beside the distance of the move the subgoal asked for (from the
     plan's start or the previous subgoal). With ``behind_ratio``, tracking that ended farther than
     ``behind_ratio`` x that move from its subgoal makes the policy replan from this observation instead
-    of chasing the plan's later subgoals.
+    of chasing the plan's later subgoals. A source with ``steps_for`` (slots -> (R,) env steps per subgoal)
+    also makes it replan where that time scale is no longer the current plan's.
 
     Args:
         source: ``PlannedSubgoals`` (WorldDP) or ``GeneratedSubgoals`` (HECRL*).
@@ -288,6 +309,8 @@ class SubgoalScheduler(TensorDictModuleBase):
             PLAN_START,
             INDEX,
             COUNT,
+            PLAN_LENGTH,
+            SUBGOAL_STEPS,
             STAGE,
             GOAL,
             CHOSEN,
@@ -300,6 +323,8 @@ class SubgoalScheduler(TensorDictModuleBase):
             SUBGOAL,
             INDEX,
             COUNT,
+            PLAN_LENGTH,
+            SUBGOAL_STEPS,
             STAGE,
             GOAL,
             CHOSEN,
@@ -326,6 +351,8 @@ class SubgoalScheduler(TensorDictModuleBase):
             GOAL: Unbounded((n, d)),
             INDEX: Unbounded((1,), **long),
             COUNT: Unbounded((1,), **long),
+            PLAN_LENGTH: Unbounded((1,), **long),
+            SUBGOAL_STEPS: Unbounded((1,), **long),
             STAGE: Unbounded((1,), **long),
             CHOSEN: Unbounded((1,), **long),
             START_DISTANCE: Unbounded((n - FIRST_OBJECT_SLOT,)),
@@ -361,6 +388,7 @@ class SubgoalScheduler(TensorDictModuleBase):
             flat(CHOSEN).clone(),
         )
         start_distance = flat(START_DISTANCE).clone()
+        length, steps = flat(PLAN_LENGTH).clone(), flat(SUBGOAL_STEPS).clone()
         rows_all = torch.arange(len(init), device=goal.device)
         tracking = torch.zeros(len(init), 2, device=goal.device)
         began = synced_clock(goal.device)
@@ -370,28 +398,30 @@ class SubgoalScheduler(TensorDictModuleBase):
             goal[init] = flat(OBSERVED_GOAL)[init]
             chosen[init] = most_changed_object(slots[init], goal[init], self.scored).unsqueeze(-1)
             start_distance[init] = object_distances(slots[init], goal[init])
-            index[init], count[init], stage[init] = self.horizon, 0, 0
+            index[init], count[init], stage[init], length[init] = self.horizon, 0, 0, self.horizon
         ended = observe & ~init
         if ended.any():
             tracking[ended] = self._tracking(
                 slots[ended], planned[ended], plan_start[ended], index[ended].squeeze(-1) - 1
             )
+            replan = torch.zeros_like(ended)
             if self.behind_ratio is not None:
-                behind = tracking[:, 0] > self.behind_ratio * tracking[:, 1]
-                index[ended & behind] = self.horizon  # replan from this observation
+                replan |= ended & (tracking[:, 0] > self.behind_ratio * tracking[:, 1])  # behind: from this observation
             ends_plan = getattr(self.source, "ends_plan", None)
             if ends_plan is not None:
-                done = torch.zeros_like(ended)
-                done[ended] = ends_plan(slots[ended], target[ended])
-                index[done] = self.horizon
+                replan[ended] |= ends_plan(slots[ended], target[ended])
+            steps_for = getattr(self.source, "steps_for", None)
+            if steps_for is not None:
+                replan[ended] |= steps_for(slots[ended]) != steps[ended].squeeze(-1)  # another time scale now
+            index[replan] = length[replan]
         seconds, plan_ratio = (
             torch.zeros(len(init), 1, device=goal.device),
             torch.zeros(len(init), 1, device=goal.device),
         )
-        need = index.squeeze(-1) >= self.horizon
+        need = (index >= length).squeeze(-1)
         if need.any():
             rows = need.nonzero().squeeze(-1)
-            planned[rows], target[rows], planned_stage = self.source(
+            plan = self.source(
                 slots[rows],
                 goal[rows],
                 stage[rows].squeeze(-1),
@@ -400,20 +430,24 @@ class SubgoalScheduler(TensorDictModuleBase):
                 chosen[rows].squeeze(-1),
                 start_distance[rows],
             )
+            planned[rows], target[rows] = plan.frames, plan.target
+            length[rows] = self.horizon if plan.length is None else plan.length.unsqueeze(-1)
+            steps[rows] = self.steps_per_subgoal if plan.steps is None else plan.steps.unsqueeze(-1)
             if hasattr(self.encoder, "project"):  # states the encoder knows to be impossible are put right
                 planned[rows] = self.encoder.project(planned[rows])
             seconds[rows] = synced_clock(goal.device) - began
+            last = planned[rows, length[rows].squeeze(-1) - 1]  # (R, N, d): each plan's last subgoal
             ratio = imagined_over_observed(
-                planned[rows, -1], slots[rows], goal[rows], target[rows], start_distance[rows]
+                last, slots[rows], goal[rows], target[rows], start_distance[rows]
             )
             plan_ratio[rows] = ratio.masked_fill(is_grasp_plan(target[rows])[:, None], 0.0)  # a grasp: no goal ratio
-            plan_start[rows], index[rows], count[rows], stage[rows] = slots[rows], 0, 0, planned_stage.unsqueeze(-1) + 1
+            plan_start[rows], index[rows], count[rows], stage[rows] = slots[rows], 0, 0, plan.stage.unsqueeze(-1) + 1
         current = planned[rows_all, index.squeeze(-1)]  # (B, N, d)
         new_subgoal = (
             count == 0
         )  # (B, 1): tracking of the current subgoal starts now (the executor samples a new chunk)
         count = count + 1
-        advance = count >= self.steps_per_subgoal
+        advance = count >= steps
         index, count = torch.where(advance, index + 1, index), torch.where(advance, torch.zeros_like(count), count)
         write_flat(
             tensordict,
@@ -423,6 +457,8 @@ class SubgoalScheduler(TensorDictModuleBase):
                 SUBGOAL: current,
                 INDEX: index,
                 COUNT: count,
+                PLAN_LENGTH: length,
+                SUBGOAL_STEPS: steps,
                 STAGE: stage,
                 GOAL: goal,
                 CHOSEN: chosen,

@@ -14,8 +14,10 @@ GOAL_SLOTS = ("dp", "goal_slots")  # (N, d): the goal the chunk was sampled for
 PLANNED = ("hl", "subgoals")  # (T, N, d): the imagined frames of the current plan
 PLAN_START = ("hl", "plan_start")  # (N, d): the observed slots the current plan started from
 SUBGOAL = ("hl", "subgoal")  # (N, d): the one being tracked
-INDEX = ("hl", "index")  # (1,): which subgoal; T = none left
+INDEX = ("hl", "index")  # (1,): which subgoal; PLAN_LENGTH = none left
 COUNT = ("hl", "count")  # (1,): env steps spent on it so far
+PLAN_LENGTH = ("hl", "plan_length")  # (1,): the current plan's subgoals (at most T; the later frames repeat its last)
+SUBGOAL_STEPS = ("hl", "subgoal_steps")  # (1,): env steps each subgoal of the current plan is tracked
 STAGE = ("hl", "stage")  # (1,): the stage of the next plan (taken mod the number of stages)
 GOAL = ("hl", "goal_slots")  # (N, d): the final goal, encoded at the first step
 CHOSEN = ("hl", "chosen_object")  # (1,): "most_changed" resolved once per episode, from its start and goal frames
