@@ -52,9 +52,9 @@ from worlddp.policy.keys import (
     NEW_SUBGOAL,
     OBSERVED,
     OBSERVED_GOAL,
+    PLAN_LENGTH,
     PLAN_RATIO,
     PLAN_SECONDS,
-    PLAN_LENGTH,
     PLAN_START,
     PLANNED,
     STAGE,
@@ -437,9 +437,7 @@ class SubgoalScheduler(TensorDictModuleBase):
                 planned[rows] = self.encoder.project(planned[rows])
             seconds[rows] = synced_clock(goal.device) - began
             last = planned[rows, length[rows].squeeze(-1) - 1]  # (R, N, d): each plan's last subgoal
-            ratio = imagined_over_observed(
-                last, slots[rows], goal[rows], target[rows], start_distance[rows]
-            )
+            ratio = imagined_over_observed(last, slots[rows], goal[rows], target[rows], start_distance[rows])
             plan_ratio[rows] = ratio.masked_fill(is_grasp_plan(target[rows])[:, None], 0.0)  # a grasp: no goal ratio
             plan_start[rows], index[rows], count[rows], stage[rows] = slots[rows], 0, 0, plan.stage.unsqueeze(-1) + 1
         current = planned[rows_all, index.squeeze(-1)]  # (B, N, d)

@@ -76,11 +76,11 @@ class TimeScaledSubgoals(nn.Module):
         frames = torch.empty(len(slots), self.horizon, *slots.shape[1:], device=slots.device)
         target, planned_stage = torch.empty(slots.shape[:-1], device=slots.device), stage.clone()
         length, steps = torch.empty_like(stage), torch.empty_like(stage)
+        inputs = (slots, goal, stage, ee_pos, ee_vel, chosen, start_distance)
         for rows, source, every in ((~near, self.far, self.far_steps), (near, self.near, self.near_steps)):
             if not rows.any():
                 continue
-            inputs = (slots, goal, stage, ee_pos, ee_vel, chosen, start_distance)
             plan = source(*(x[rows] for x in inputs))
-            frames[rows], target[rows], planned_stage[rows] = _padded(plan.frames, self.horizon), plan.target, plan.stage
-            length[rows], steps[rows] = plan.frames.shape[1], every
+            frames[rows], target[rows] = _padded(plan.frames, self.horizon), plan.target
+            planned_stage[rows], length[rows], steps[rows] = plan.stage, plan.frames.shape[1], every
         return SubgoalPlan(frames, target, planned_stage, length, steps)
