@@ -21,7 +21,7 @@ from worlddp.envs import keys
 from worlddp.eval.methods import EpisodeRerun
 from worlddp.pipeline.dry_run import composed
 from worlddp.planning.grasp_goal import GraspGoal
-from worlddp.policy.keys import HOLDING, PLAN_SECONDS, PLANNED
+from worlddp.policy.keys import HOLDING, PLAN_LENGTH, PLAN_SECONDS, PLANNED, SUBGOAL_STEPS
 from worlddp.runs.loaders import load_trained_policy
 
 
@@ -52,9 +52,10 @@ def main() -> None:
             "action", rounded(episode["action"][t], 2),
         )  # fmt: skip
     for t in (episode[PLAN_SECONDS][:, 0] > 0).nonzero().flatten().tolist():
-        for k, subgoal in enumerate(encoder.features(episode[PLANNED][t])):  # (N, 9) in world units
-            print("plan", t, "subgoal", k, "ee", rounded(subgoal[0, :3]), f"grip {float(subgoal[0, 5]):.2f}",
-                  "objects", rounded(subgoal[3:, 0]))  # fmt: skip
+        length, steps = int(episode[PLAN_LENGTH][t]), int(episode[SUBGOAL_STEPS][t])
+        for k, subgoal in enumerate(encoder.features(episode[PLANNED][t][:length])):  # (N, 9) in world units
+            print("plan", t, f"every {steps}", "subgoal", k, "ee", rounded(subgoal[0, :3]),
+                  f"grip {float(subgoal[0, 5]):.2f}", "objects", rounded(subgoal[3:, 0]))  # fmt: skip
 
 
 if __name__ == "__main__":

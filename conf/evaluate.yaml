@@ -36,6 +36,8 @@ steps_per_subgoal: null  # env steps each subgoal is tracked (null: worlddp the 
 slide_gap: null       # worlddp, entity-state scene: while the drawer's or window's handle is touched (the contact head
                       # sees it, or the end effector is at it), plan with planner.gap=slide_gap over slide_horizon
 slide_horizon: 4      # moves, each subgoal tracked slide_gap steps (null: one time scale; not in the paper)
+slide_coupling: null  # m: with slide_gap, that planner's moves that slide the drawer or window while the imagined end
+                      # effector ends farther than this from its handle pay twice the slide's move (null: off)
 behind_ratio: 0.5     # worlddp: replan from the observation when a subgoal's tracking ends farther from it than
                       # this fraction of the move it asked for (null: never; the plan's subgoals run out first)
 skip_placed: null     # worlddp: plan past the stages whose objects are all placed (within 0.1 of the largest start

@@ -47,6 +47,7 @@ from worlddp.planning import ObjectCentricCost, ParticleFilterPlanner
 from worlddp.planning.grasp_goal import GRASP_CLOSURE, REACHES, GraspGoal, grasp_mask, is_grasp_plan
 from worlddp.planning.latent_env import GOAL as GOAL_SLOTS
 from worlddp.planning.latent_env import LatentEnv
+from worlddp.planning.slide_coupling import SlideCoupling
 from worlddp.policy import ChunkExecutor
 from worlddp.policy.hierarchical import (
     DEFAULT_STAGES,
@@ -665,6 +666,28 @@ def test_time_scaled_subgoals_are_refused_without_a_slide_or_with_a_near_scale_n
     with pytest.raises(ValueError, match="must be shorter than the far one"):
         TimeScaledSubgoals(source, source, 16, 16, slide_objects(spec.objects), reach)
     assert slide_objects(spec.objects) == [spec.objects.index("drawer"), spec.objects.index("window")]
+
+
+def test_a_slide_moved_while_the_arm_ends_away_from_its_handle_pays_twice_its_move_and_with_the_arm_nothing():
+    task = "scene-direct"
+    spec, encoder = get_task(task), _unit_encoder(task)
+    layout = _scene_layout(spec)
+    reach = GraspGoal(encoder, layout)
+    drawer = spec.objects.index("drawer")
+    coupling = SlideCoupling(reach, slide_objects(spec.objects), limit=0.08)
+    before = torch.zeros(3, len(spec.entities), ENTITY_WIDTH)
+    after = before.clone()
+    after[:, 2 + drawer, 0] = -0.1  # the drawer slides 10 cm open in every row
+    handle = layout.reach_points(after)[:, drawer]  # (3, 3)
+    after[0, 0, :3] = handle[0] + torch.tensor([0.0, 0.05, 0.0])  # row 0: the arm ends 5 cm from the handle
+    after[1, 0, :3] = handle[1] + torch.tensor([0.0, 0.2, 0.0])  # row 1: 20 cm away
+    after[2, 0, :3], after[2, 2 + drawer, 0] = handle[2] + 0.2, 0.0  # row 2: away, but the drawer stays
+    moved = (after - before)[1, 2 + drawer].pow(2).mean()
+    assert torch.allclose(coupling(before, after).squeeze(-1), torch.tensor([0.0, 2 * float(moved), 0.0]))
+    cost = ObjectCentricCost(move_penalty=coupling)
+    assert cost.uses_motion and torch.equal(cost.motion_penalty(before, after), coupling(before, after))
+    with pytest.raises(ValueError, match="no drawer or window"):
+        SlideCoupling(reach, [], limit=0.08)
 
 
 def test_the_report_puts_the_four_tasks_in_the_papers_layout_beside_its_numbers():

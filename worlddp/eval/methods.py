@@ -36,6 +36,7 @@ from worlddp.modules.state_encoders import EntityStateEncoder
 from worlddp.planning import PlannerConfig, make_planner
 from worlddp.planning.grasp_goal import GraspGoal
 from worlddp.planning.models import TrainedWorldModel
+from worlddp.planning.slide_coupling import SlideCoupling
 from worlddp.policy import ChunkExecutor, TrainedPolicy
 from worlddp.policy.grasp import GraspCorrected, GraspCorrection, GraspCorrectionConfig, graspable_entities
 from worlddp.policy.hierarchical import (
@@ -230,9 +231,9 @@ def worlddp_method(cfg: DictConfig) -> Method:
     skip_placed = _skip_placed(cfg)
     grasp_goal = _grasp_goal(cfg, trained)
 
-    def planned(config: PlannerConfig) -> PlannedSubgoals:
+    def planned(config: PlannerConfig, move_penalty=None) -> PlannedSubgoals:
         return PlannedSubgoals(
-            make_planner(config, wm.latent_env(config)),
+            make_planner(config, wm.latent_env(config, move_penalty=move_penalty)),
             stages,
             wm.seeds(config),
             len(get_task(cfg.task).objects),
@@ -246,7 +247,10 @@ def worlddp_method(cfg: DictConfig) -> Method:
     if slide_cfg is not None:
         reach = grasp_goal or GraspGoal(trained.encoder, task_layout(cfg.task))
         slides = slide_objects(get_task(cfg.task).objects)
-        source = TimeScaledSubgoals(source, planned(slide_cfg), steps, slide_cfg.gap, slides, reach)
+        coupling = None if cfg.slide_coupling is None else SlideCoupling(reach, slides, cfg.slide_coupling)
+        source = TimeScaledSubgoals(source, planned(slide_cfg, coupling), steps, slide_cfg.gap, slides, reach)
+    elif cfg.slide_coupling is not None:
+        raise ValueError("slide_coupling charges the moves of slide_gap's planner: set slide_gap too (e.g. 16)")
     replan_every = cfg.replan_every or min(DEFAULT_REPLAN_EVERY, trained.policy.cfg.horizon)
     executor = ChunkExecutor(
         trained.policy,
@@ -269,6 +273,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
             "steps_per_subgoal": steps,
             "slide_gap": cfg.slide_gap,
             "slide_horizon": cfg.slide_horizon if cfg.slide_gap is not None else None,
+            "slide_coupling": cfg.slide_coupling,
             "replan_every": replan_every,
             "behind_ratio": cfg.behind_ratio,
             "skip_placed": skip_placed,

@@ -7,6 +7,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
+import torch.nn as nn
 from omegaconf import DictConfig, OmegaConf
 
 from worlddp.modules.dynamics import ActionEncoder, CDiT
@@ -128,12 +129,14 @@ def make_latent_env(
     object_tokens: bool = True,
     prior: LatentPrior | None = None,
     members: Sequence[CDiT] = (),
+    move_penalty: nn.Module | None = None,
 ) -> LatentEnv:
     """The latent env with the object-centric cost (contact term only when a head is given); with
     ``raw_actions`` (the action encoder) its actions are raw chunks of ``cfg.gap`` steps; with ``prior`` its
     latent actions live in the prior's box (``TrainedWorldModel.latent_env`` passes one when ``cfg.prior``);
-    with ensemble ``members`` each imagined frame costs what the least favourable CDiT predicts."""
-    cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan, cfg.lambda_motion)
+    with ensemble ``members`` each imagined frame costs what the least favourable CDiT predicts; each move
+    also pays ``move_penalty`` (before, after) when given."""
+    cost = ObjectCentricCost(contact_head, contact_input, cfg.lambda_plan, cfg.lambda_motion, move_penalty)
     return LatentEnv(
         dynamics,
         num_objects,

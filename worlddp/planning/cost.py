@@ -56,6 +56,8 @@ class ObjectCentricCost(nn.Module):
         lambda_plan: weight of the contact term.
         lambda_motion: weight of the unexplained-motion penalty of each move (0: off, the paper's cost; it
             needs the contact head).
+        move_penalty: a further penalty of each move, (before, after) slots -> (..., 1) (e.g.
+            ``worlddp.planning.slide_coupling.SlideCoupling``; None: none).
     """
 
     def __init__(
@@ -64,6 +66,7 @@ class ObjectCentricCost(nn.Module):
         contact_input: Callable | None = None,
         lambda_plan: float = 0.1,
         lambda_motion: float = 0.0,
+        move_penalty: nn.Module | None = None,
     ):
         super().__init__()
         if contact_head is not None and contact_input is None:
@@ -76,7 +79,7 @@ class ObjectCentricCost(nn.Module):
                 "is no contact head: give a contact run (contact_run=...) or set planner.lambda_motion=0"
             )
         self.contact_head, self.contact_input, self.lambda_plan = contact_head, contact_input, float(lambda_plan)
-        self.lambda_motion = float(lambda_motion)
+        self.lambda_motion, self.move_penalty = float(lambda_motion), move_penalty
 
     @property
     def uses_contact(self) -> bool:
@@ -84,7 +87,7 @@ class ObjectCentricCost(nn.Module):
 
     @property
     def uses_motion(self) -> bool:
-        return self.lambda_motion > 0.0
+        return self.lambda_motion > 0.0 or self.move_penalty is not None
 
     def contact_probs(self, slots: torch.Tensor) -> torch.Tensor:
         """(..., N, d) -> (..., O) contact probabilities of one imagined frame."""
@@ -93,8 +96,14 @@ class ObjectCentricCost(nn.Module):
         return torch.sigmoid(self.contact_head(inputs)).reshape(*lead, -1)
 
     def motion_penalty(self, before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
-        """``lambda_motion`` x the unexplained motion of one imagined move: (..., N, d) twice -> (..., 1)."""
-        return self.lambda_motion * unexplained_motion(before, after, self.contact_probs(before))
+        """``lambda_motion`` x the unexplained motion of one imagined move, plus its ``move_penalty``:
+        (..., N, d) twice -> (..., 1)."""
+        penalty = torch.zeros(*after.shape[:-2], 1, device=after.device)
+        if self.lambda_motion > 0:
+            penalty = penalty + self.lambda_motion * unexplained_motion(before, after, self.contact_probs(before))
+        if self.move_penalty is not None:
+            penalty = penalty + self.move_penalty(before, after)
+        return penalty
 
     def forward(self, slots, contact_max, goal, target_mask, contact_ref) -> torch.Tensor:
         cost = object_slot_cost(slots, goal, target_mask)

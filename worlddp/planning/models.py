@@ -77,9 +77,12 @@ class TrainedWorldModel:
             self._priors[gap] = LatentPrior.from_chunks(encoder, self.play_chunks(gap).to(device))
         return self._priors[gap]
 
-    def latent_env(self, planner: PlannerConfig, raw_actions: bool = False) -> LatentEnv:
+    def latent_env(
+        self, planner: PlannerConfig, raw_actions: bool = False, move_penalty: nn.Module | None = None
+    ) -> LatentEnv:
         """The latent env a planner of ``planner``'s settings searches (refused outside the training windows;
-        latent actions inside the prior of real chunks when ``planner.prior``; raw chunks with ``raw_actions``)."""
+        latent actions inside the prior of real chunks when ``planner.prior``; raw chunks with ``raw_actions``;
+        each move also paying ``move_penalty``, when given)."""
         self.check_time_scale(planner)
         prior = self.latent_prior(planner.gap) if planner.prior and not raw_actions else None
         return make_latent_env(
@@ -92,6 +95,7 @@ class TrainedWorldModel:
             object_tokens=self.object_tokens,
             prior=prior,
             members=self.members,
+            move_penalty=move_penalty,
         )
 
     def seeds(self, planner: PlannerConfig) -> KeypointSeeds | PlaySeeds | None:
