@@ -211,6 +211,8 @@ def _planner_info(planner_cfg: PlannerConfig) -> dict:
 def _slide_planner(cfg: DictConfig, planner_cfg: PlannerConfig, trained: TrainedPolicy) -> PlannerConfig | None:
     """``slide_gap``'s planner: the configured one with that gap and ``slide_horizon`` moves (None: off)."""
     if cfg.slide_gap is None:
+        if cfg.slide_coupling is not None:
+            raise ValueError("slide_coupling charges the moves of slide_gap's planner: set slide_gap too (e.g. 16)")
         return None
     if not isinstance(trained.encoder, EntityStateEncoder):
         raise ValueError(
@@ -230,8 +232,9 @@ def worlddp_method(cfg: DictConfig) -> Method:
     steps = cfg.steps_per_subgoal or planner_cfg.gap
     skip_placed = _skip_placed(cfg)
     grasp_goal = _grasp_goal(cfg, trained)
+    slide_cfg = _slide_planner(cfg, planner_cfg, trained)
 
-    def planned(config: PlannerConfig, move_penalty=None) -> PlannedSubgoals:
+    def planned(config: PlannerConfig, move_penalty: SlideCoupling | None = None) -> PlannedSubgoals:
         return PlannedSubgoals(
             make_planner(config, wm.latent_env(config, move_penalty=move_penalty)),
             stages,
@@ -243,14 +246,11 @@ def worlddp_method(cfg: DictConfig) -> Method:
         )
 
     source = planned(planner_cfg)
-    slide_cfg = _slide_planner(cfg, planner_cfg, trained)
     if slide_cfg is not None:
         reach = grasp_goal or GraspGoal(trained.encoder, task_layout(cfg.task))
         slides = slide_objects(get_task(cfg.task).objects)
         coupling = None if cfg.slide_coupling is None else SlideCoupling(reach, slides, cfg.slide_coupling)
         source = TimeScaledSubgoals(source, planned(slide_cfg, coupling), steps, slide_cfg.gap, slides, reach)
-    elif cfg.slide_coupling is not None:
-        raise ValueError("slide_coupling charges the moves of slide_gap's planner: set slide_gap too (e.g. 16)")
     replan_every = cfg.replan_every or min(DEFAULT_REPLAN_EVERY, trained.policy.cfg.horizon)
     executor = ChunkExecutor(
         trained.policy,
