@@ -4,8 +4,8 @@ from the held-out play episode the suite's goal comes from (re-simulated from it
 goal itself until the budget ends.
 
     python benchmarks/oracle_subgoals.py --policy RUN/policy --dynamics RUN/dynamics --suite SUITE.json \
-        --out DIR [--contact RUN/contact] [--ensemble MEMBER ...] [--episodes 50] [--every 33] [--workers 2] \
-        [--no-grasp-correction] \
+        --out DIR [--task TASK] [--contact RUN/contact] [--ensemble MEMBER ...] [--episodes 50] [--every 33] \
+        [--workers 2] [--no-grasp-correction] \
         [--planner planner=pf planner.optim_steps=10 planner.running_cost=true [planner.real_latents=true]]
 
 Two kinds of subgoals, each one evaluation written as DIR/KIND/metrics.json (as recipes/evaluate.py writes
@@ -235,6 +235,7 @@ def main() -> None:
         "--ensemble", nargs="*", default=[], help="ensemble_runs of the planner (pessimistic cost; running cost only)"
     )
     parser.add_argument("--suite", required=True)
+    parser.add_argument("--task", default=None, help="the suite's task (default: the policy's; scene-composite too)")
     parser.add_argument("--out", required=True)
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--every", type=int, default=33)
@@ -251,7 +252,10 @@ def main() -> None:
     trained, wm = load_trained_policy(args.policy), load_world_model(args.dynamics, args.contact, args.ensemble)
     if trained.image_size is not None:
         raise SystemExit(f"{args.policy} is a pixel run: this benchmark reads subgoals from simulator states")
-    suite = load_suite(args.suite, trained.task).head(args.episodes)
+    task = args.task or trained.task
+    if get_task(task).objects != get_task(trained.task).objects:
+        raise SystemExit(f"--task {task} has other objects than the policy's task {trained.task}")
+    suite = load_suite(args.suite, task).head(args.episodes)
     out = Path(args.out)
     budget = 2 * int(suite.provenance["offset"])
     frames = oracle_frames(suite, trained, wm, args.every)
