@@ -19,6 +19,8 @@ it, so ``benchmarks/compare_runs.py`` sets it beside a planner's run episode by 
   picks instead.
 
 The grasp correction is on, as in WorldDP's evaluation (``--no-grasp-correction``: off, as DP40's).
+``--trace INDEX`` instead re-runs that suite episode alone with the real subgoals and prints, every 6 steps
+of its first ``--trace-steps``, the end effector and the scored objects beside the subgoal's.
 
 Then, for each episode's start, the planner (``--planner``: recipes/evaluate.py overrides) makes its first
 plan, and the oracle's latent actions and that plan are ranked under the planner's own cost, with how far
@@ -52,7 +54,7 @@ from worlddp.data.trajectory_suite import replay_play_frames
 from worlddp.envs import get_task, keys
 from worlddp.envs.entities import EntityLayout, simulator_features
 from worlddp.envs.suites import load_suite
-from worlddp.eval.harness import Method, evaluate_method
+from worlddp.eval.harness import Method, evaluate_method, rerun_episode
 from worlddp.eval.methods import with_grasp_correction
 from worlddp.eval.phantoms import CARRIED, STILL, farthest_cube_move, phantom
 from worlddp.eval.planning import plan_latent_distance
@@ -220,6 +222,20 @@ def oracle_method(task: str, trained, table: torch.Tensor, every: int, kind: str
     return Method("oracle-subgoals", task, policy, primer, None, None, info=info)
 
 
+def print_trace(method: Method, suite, budget: int, index: int, encoder, steps: int) -> None:
+    """Suite episode ``index`` re-run alone: every 6th step, the end effector and the objects' first feature
+    (a button's state, a slide's position), observed and in the subgoal being tracked."""
+    episode = rerun_episode(method, suite, budget, index, steps=steps)
+    raw, subgoals = episode[keys.ENTITY_STATE], encoder.features(episode[SUBGOAL])  # (T, N, 9) each
+
+    def rounded(values: torch.Tensor) -> list[float]:
+        return [round(v, 3) for v in values.tolist()]
+
+    for t in range(0, len(raw), 6):
+        print(t, "ee", rounded(raw[t, 0, :3]), "subgoal ee", rounded(subgoals[t, 0, :3]),
+              "objects", rounded(raw[t, 3:, 0]), "subgoal objects", rounded(subgoals[t, 3:, 0]))  # fmt: skip
+
+
 def solved_of(metrics: dict, start: str) -> str:
     """'k of n' episodes solved among those whose gripper starts touching an object (``contact``) or not."""
     n = metrics[f"episodes_start_{start}"]
@@ -241,6 +257,8 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=33)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-grasp-correction", action="store_true")
+    parser.add_argument("--trace", type=int, default=None, help="re-run this suite episode with real subgoals, printed")
+    parser.add_argument("--trace-steps", type=int, default=120)
     parser.add_argument(
         "--planner",
         nargs="*",
@@ -258,13 +276,22 @@ def main() -> None:
     suite = load_suite(args.suite, task).head(args.episodes)
     out = Path(args.out)
     budget = 2 * int(suite.provenance["offset"])
+    if args.trace is not None:
+        suite = suite.head(args.trace + 1)
     frames = oracle_frames(suite, trained, wm, args.every)
+
+    def method_of(kind: str) -> Method:
+        method = oracle_method(suite.task, trained, getattr(frames, kind), args.every, kind)
+        if args.no_grasp_correction:
+            return method
+        return with_grasp_correction(method, GraspCorrection(graspable_entities(suite.task), GraspCorrectionConfig()))
+
+    if args.trace is not None:
+        print_trace(method_of("real"), suite, budget, args.trace, trained.encoder, args.trace_steps)
+        return
     rows, starts = [], {}
     for kind in ("real", "imagined"):
-        method = oracle_method(suite.task, trained, getattr(frames, kind), args.every, kind)
-        if not args.no_grasp_correction:
-            correction = GraspCorrection(graspable_entities(suite.task), GraspCorrectionConfig())
-            method = with_grasp_correction(method, correction)
+        method = method_of(kind)
         (out / kind).mkdir(parents=True, exist_ok=True)
         metrics = evaluate_method(method, suite, budget, out / kind, workers=args.workers, videos=0)
         (out / kind / "metrics.json").write_text(json.dumps(metrics, indent=1))
