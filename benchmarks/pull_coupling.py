@@ -24,13 +24,13 @@ from worlddp.data.entity_states import task_layout
 from worlddp.data.slots import open_slots
 from worlddp.data.windows import fixed_batches, window_moves
 from worlddp.envs import get_task
+from worlddp.envs.entities import slide_objects
 from worlddp.eval.phantoms import CARRIED, phantom
 from worlddp.modules.oce import SLOTS
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
 from worlddp.planning.grasp_goal import ROBOT_SLOT
 from worlddp.runs.loaders import load_world_model
 
-SLIDES = ("drawer", "window")
 BATCH = 64
 
 
@@ -77,8 +77,8 @@ def main() -> None:
     rows = []
     for gap in args.gaps:
         start, end, predicted = one_moves(wm, data, gap, args.batches)
-        for name in SLIDES:
-            index = spec.objects.index(name)
+        for index in slide_objects(spec.objects):
+            name = spec.objects[index]
             column = FIRST_OBJECT_SLOT + index  # the slide's token; its first feature is its position (m)
             real = (end[:, column, 0] - start[:, column, 0]).abs()  # (W,)
             imagined = (predicted[:, column, 0] - start[:, column, 0]).abs()

@@ -36,6 +36,7 @@ from worlddp.envs.entities import (
     EntityLayout,
     entity_features,
     simulator_features,
+    slide_objects,
 )
 from worlddp.eval.diagnostics import episode_diagnostics
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
@@ -57,7 +58,7 @@ from worlddp.policy.hierarchical import (
     scored_objects,
 )
 from worlddp.policy.keys import PLAN_LENGTH, PLAN_SECONDS, PLANNED, SUBGOAL, SUBGOAL_STEPS, TARGET
-from worlddp.policy.time_scales import TimeScaledSubgoals, slide_objects
+from worlddp.policy.time_scales import TimeScaledSubgoals
 from worlddp.runs.loaders import load_state_encoder
 
 

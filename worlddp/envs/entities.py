@@ -32,6 +32,11 @@ REACH_SITES = {"button": "btntop_{}", "drawer": "drawer_handle_center", "window"
 SLIDE_JOINTS = {"drawer": "drawer_slide", "window": "window_slide"}
 
 
+def slide_objects(objects) -> list[int]:
+    """The indices of the sliding objects (``SLIDE_JOINTS``: drawer, window) among a task's ``objects``."""
+    return [i for i, name in enumerate(objects) if name in SLIDE_JOINTS]
+
+
 @dataclass(frozen=True)
 class Anchor:
     """Where the gripper acts on a scene object, in metres: ``point`` with the object at rest, moving by

@@ -25,6 +25,7 @@ from worlddp.data.slots import run_slot_card
 from worlddp.data.storage import load_card
 from worlddp.data.trajectory_suite import check_held_out, trajectory_suite
 from worlddp.envs import get_task
+from worlddp.envs.entities import slide_objects
 from worlddp.envs.suites import (
     DEFAULT_SUITE_SEED,
     EpisodeSuite,
@@ -50,7 +51,7 @@ from worlddp.policy.hierarchical import (
 from worlddp.policy.hold import GoalHold
 from worlddp.policy.keys import SUBGOAL
 from worlddp.policy.mpc import RecedingChunkMPC
-from worlddp.policy.time_scales import TimeScaledSubgoals, slide_objects
+from worlddp.policy.time_scales import TimeScaledSubgoals
 from worlddp.runs.builders import build_subgoal_model
 from worlddp.runs.loaders import load_pixel_decoder, load_trained_policy, load_world_model
 from worlddp.runs.reading import load_run, run_config

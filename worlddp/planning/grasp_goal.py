@@ -114,11 +114,14 @@ class GraspGoal(nn.Module):
         points = raw[..., FIRST_OBJECT_SLOT:, CUBE_POSITION] if self.layout is None else self.layout.reach_points(raw)
         return points + self.offsets
 
+    def reach_distances(self, raw: torch.Tensor) -> torch.Tensor:
+        """(..., N, 9) raw features in metres -> (..., O): the end effector's distance to each reach position."""
+        return (raw[..., ROBOT_SLOT, None, POSITION] - self.reach_positions(raw)).norm(dim=-1)
+
     def at_reach(self, tokens: torch.Tensor) -> torch.Tensor:
         """(R, N, 9) entity tokens -> (R, O) bool: the objects whose reach position the end effector is
         within ``Reach.near`` of (never a cube's)."""
-        raw = self.encoder.features(tokens)  # (R, N, 9) in metres
-        return (raw[:, ROBOT_SLOT, None, POSITION] - self.reach_positions(raw)).norm(dim=-1) < self.nears
+        return self.reach_distances(self.encoder.features(tokens)) < self.nears
 
     def forward(self, tokens: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
         raw = self.encoder.features(tokens)  # (R, N, 9) in metres

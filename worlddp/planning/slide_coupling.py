@@ -14,7 +14,7 @@ import torch
 import torch.nn as nn
 
 from worlddp.planning.cost import FIRST_OBJECT_SLOT
-from worlddp.planning.grasp_goal import POSITION, ROBOT_SLOT, GraspGoal
+from worlddp.planning.grasp_goal import GraspGoal
 
 DECOUPLED_WEIGHT = 2.0
 
@@ -33,9 +33,7 @@ class SlideCoupling(nn.Module):
         self.reach, self.slides, self.limit, self.weight = reach, list(slides), float(limit), float(weight)
 
     def forward(self, before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
-        raw = self.reach.encoder.features(after)  # (..., N, 9) in metres
-        handles = self.reach.reach_positions(raw)[..., self.slides, :]  # (..., S, 3)
-        gap = (raw[..., ROBOT_SLOT, None, POSITION] - handles).norm(dim=-1)  # (..., S)
+        gap = self.reach.reach_distances(self.reach.encoder.features(after))[..., self.slides]  # (..., S) in m
         rows = [FIRST_OBJECT_SLOT + i for i in self.slides]
         moved = (after - before)[..., rows, :].pow(2).mean(-1)  # (..., S)
         return self.weight * (moved * (gap > self.limit)).sum(-1, keepdim=True)

@@ -16,13 +16,6 @@ import torch.nn as nn
 from worlddp.planning.grasp_goal import GraspGoal
 from worlddp.policy.hierarchical import PlannedSubgoals, SubgoalPlan, reached_objects
 
-SLIDES = ("drawer", "window")  # the objects whose touch calls for the short time scale
-
-
-def slide_objects(objects) -> list[int]:
-    """The indices of the task's sliding objects (``SLIDES``) among its ``objects``."""
-    return [i for i, name in enumerate(objects) if name.partition("_")[0] in SLIDES]
-
 
 def _padded(frames: torch.Tensor, horizon: int) -> torch.Tensor:
     """(R, T, N, d) -> (R, horizon, N, d), the last frame repeated."""
@@ -36,7 +29,8 @@ class TimeScaledSubgoals(nn.Module):
     Args:
         far, near: ``PlannedSubgoals`` on the same world model, of the two gaps.
         far_steps, near_steps: env steps each of their subgoals is tracked (their planners' gaps).
-        slides: the objects (indices among the task's) whose touch calls for ``near``.
+        slides: the objects (indices among the task's) whose touch calls for ``near``
+            (``worlddp.envs.entities.slide_objects``).
         reach: where the end effector reaches each object (``GraspGoal``, entity states).
     """
 
