@@ -247,6 +247,24 @@ def test_policy_pairs_have_goals_within_the_horizon_and_zero_padding(tiny):
         assert (batch[dk.ACTION_CHUNK][b, k[b] :] == 0).all()
 
 
+def test_focus_pairs_straddle_a_focus_frame_and_uniform_pairs_keep_their_share(tiny):
+    data = PlayData(tiny)
+    focus = torch.tensor([5, 20 + 13, 40 + 1, 40])  # 40 is an episode's first step: never a focus frame
+    batch = data.policy_pairs(50, split="all", horizon=8, focus_rows=focus, focus_fraction=0.4).sample()
+    rows, goal_rows = batch[dk.ROW].squeeze(-1), batch["goal", dk.ROW].squeeze(-1)
+    assert torch.equal(batch["goal", dk.EPISODE], batch[dk.EPISODE])
+    k = batch[dk.GOAL_OFFSET]
+    assert ((k >= 1) & (k <= 8)).all()
+    focused = slice(30, 50)  # the last 40 % of the pairs
+    straddled = (rows[focused, None] < focus[:3]) & (focus[:3] <= goal_rows[focused, None])
+    assert straddled.any(-1).all(), "every focus pair has a focus frame in (current, goal]"
+    assert set(batch[dk.EPISODE][focused].flatten().tolist()) <= {0, 1, 2}
+    with pytest.raises(ValueError, match="no focus frame lies in these episodes"):
+        data.policy_pairs(8, split="all", horizon=8, focus_rows=torch.tensor([0, 20]), focus_fraction=0.5)
+    contact = TensorDict.load_memmap(tiny / "states").get(keys.CONTACT)[:, 0]
+    assert torch.equal(data.contact_rows([0]), contact.nonzero().squeeze(-1))
+
+
 def test_splits_hold_every_tenth_episode_for_validation(tiny):
     assert [is_val_episode(i) for i in range(20)].count(True) == 2
     data = PlayData(tiny)

@@ -210,3 +210,32 @@ def test_a_policy_starts_from_another_runs_weights_only_on_its_slot_cache_and_sh
         start_from(OmegaConf.merge(cfg, {"slots": "another"}), card, fresh)
     _train_tiny_policy(tiny_runs, tmp_path / "more", f"policy.init_from={tiny_runs.policy}")
     assert json.loads((tmp_path / "more" / "metrics.json").read_text())["init_from"] == str(tiny_runs.policy)
+
+
+def test_contact_focus_names_the_tasks_objects_and_trains_on_pairs_straddling_contacts(tiny_runs, tmp_path):
+    import shutil
+
+    from tensordict import TensorDict
+
+    from worlddp.data.dataset import PlayData
+    from worlddp.envs import keys
+    from worlddp.runs.reading import run_config
+    from worlddp.train.policy_stage import contact_focus
+
+    cfg = run_config(tiny_runs.policy)
+    assert contact_focus(cfg, PlayData(tiny_runs.data)) is None, "no contact_focus: uniform pairs only"
+    with pytest.raises(ValueError, match=r"\['drawer'\] not among cube-single's objects"):
+        contact_focus(OmegaConf.merge(cfg, {"policy": {"contact_focus": ["drawer"]}}), PlayData(tiny_runs.data))
+    with pytest.raises(ValueError, match="never touches them"):
+        contact_focus(OmegaConf.merge(cfg, {"policy": {"contact_focus": ["cube"]}}), PlayData(tiny_runs.data))
+    # the tiny play never touches its cube: a copy whose cube is touched at steps 5 and 6 of episode slot 1
+    touched = tmp_path / "touched"
+    shutil.copytree(tiny_runs.data, touched)
+    contact = TensorDict.load_memmap(touched / "states").get(keys.CONTACT)
+    contact[12 + 5 : 12 + 7] = True
+    rows = contact_focus(OmegaConf.merge(cfg, {"policy": {"contact_focus": ["cube"]}}), PlayData(touched))
+    assert rows.tolist() == [17, 18]
+    _train_tiny_policy(tiny_runs, tmp_path / "focus", f"data={touched}", "policy.contact_focus=[cube]")
+    metrics = json.loads((tmp_path / "focus" / "metrics.json").read_text())
+    assert metrics["contact_focus"] == ["cube"] and metrics["contact_focus_fraction"] == 0.5
+    assert "focus_ratio_to_zero" in json.dumps(metrics), "validation on pairs straddling a contact"

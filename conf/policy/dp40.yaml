@@ -10,3 +10,5 @@ ema_decay: 0.9999     # max EMA decay (warm-up power 0.75); the EMA weights samp
 imagined_goals: null  # a stage=dynamics run: a fraction of the goals are its predictions (not in the paper; README)
 imagined_fraction: 0.5
 init_from: null       # a stage=policy run on the same slot cache and of this shape: start from its weights
+contact_focus: null   # object names, e.g. [button_0, button_1, drawer, window]: pairs straddling their contacts (not in the paper)
+contact_focus_fraction: 0.5   # the share of each batch's pairs drawn that way

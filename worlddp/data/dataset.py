@@ -194,16 +194,30 @@ class PlayData:
         chunks = _DynamicsChunks(self._columns.get(dk.ACTION), n_frames, max_len)
         return self._buffer(sampler, batch_size * n_frames, chunks)
 
-    def policy_pairs(self, batch_size: int, split: str = "train", horizon: int = 40) -> ReplayBuffer:
-        """``batch_size`` (current, goal within ``horizon`` steps) pairs with the action chunk: (B,) samples."""
+    def policy_pairs(
+        self,
+        batch_size: int,
+        split: str = "train",
+        horizon: int = 40,
+        focus_rows: torch.Tensor | None = None,
+        focus_fraction: float = 0.0,
+    ) -> ReplayBuffer:
+        """``batch_size`` (current, goal within ``horizon`` steps) pairs with the action chunk: (B,) samples;
+        a ``focus_fraction`` of them straddle one of ``focus_rows`` (``PolicyPairSampler``)."""
         if horizon >= self.episode_len:
             raise ValueError(
                 f"policy horizon={horizon} needs episodes longer than {horizon} steps, but {self.root} has "
                 f"{self.episode_len}: "
                 f"pass policy.horizon < {self.episode_len} or collect longer episodes (episode_len=)"
             )
-        sampler = PolicyPairSampler(self.slots(split), self.episode_len, horizon)
+        sampler = PolicyPairSampler(self.slots(split), self.episode_len, horizon, focus_rows, focus_fraction)
         return self._buffer(sampler, batch_size * 2, _PolicyChunks(self._columns.get(dk.ACTION), horizon))
+
+    def contact_rows(self, objects: list[int]) -> torch.Tensor:
+        """The rows (flat indices) of every frame in which the gripper touches one of ``objects`` (indices
+        into the task's objects, the order of the ``contact`` labels)."""
+        contact = self._columns.get(keys.CONTACT)[: len(self)]  # (rows, O)
+        return contact[:, objects].any(-1).nonzero().squeeze(-1)
 
     def action_chunks(self, count: int, length: int, split: str = "train", seed: int = 0) -> torch.Tensor:
         """``count`` chunks (count, length, 5) of ``length`` consecutive stored actions inside one episode,

@@ -100,21 +100,60 @@ class DynamicsWindowSampler(_EpisodeSampler):
 class PolicyPairSampler(_EpisodeSampler):
     """(current, goal) frame pairs: step t and t + k with k uniform in 1..``horizon`` inside the episode.
 
-    ``batch_size`` counts frames (2 per pair); rows come pair by pair.
+    With ``focus_rows`` (flat rows of frames to learn from more often, e.g. contacts with rare objects) a
+    ``focus_fraction`` of the pairs straddle one: a focus row f is drawn uniformly, t uniformly among the
+    ``horizon`` steps before it and the goal among the steps from f to t + ``horizon``, so f lies in
+    (t, t + k]. ``batch_size`` counts frames (2 per pair); rows come pair by pair.
     """
 
-    def __init__(self, slots: torch.Tensor, episode_len: int, horizon: int = 40):
+    def __init__(
+        self,
+        slots: torch.Tensor,
+        episode_len: int,
+        horizon: int = 40,
+        focus_rows: torch.Tensor | None = None,
+        focus_fraction: float = 0.0,
+    ):
         super().__init__(slots, episode_len)
         if horizon < 1 or episode_len < 2:
             raise ValueError(f"horizon={horizon} must be >= 1 and episodes must have >= 2 steps")
-        self.horizon = horizon
+        if not 0 <= focus_fraction <= 1:
+            raise ValueError(f"focus_fraction={focus_fraction} must be in [0, 1]")
+        self.horizon, self.focus_fraction = horizon, float(focus_fraction)
+        self.focus_rows = None
+        if focus_rows is not None:
+            focus_rows = torch.as_tensor(focus_rows, dtype=torch.long)
+            # a focus frame needs a step before it in its episode, and its episode in this sampler's slots
+            keep = (focus_rows % self.episode_len > 0) & torch.isin(focus_rows // self.episode_len, self.slots)
+            self.focus_rows = focus_rows[keep]
+        if self.focus_fraction > 0 and (self.focus_rows is None or not len(self.focus_rows)):
+            raise ValueError(
+                f"focus_fraction={focus_fraction} but no focus frame lies in these episodes after their first "
+                "step: give focus rows of this split or focus_fraction=0"
+            )
 
     def sample(self, storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         if batch_size % 2:
             raise ValueError(f"batch_size={batch_size} must be even (current and goal frame per pair)")
         count = batch_size // 2
+        focused = round(count * self.focus_fraction)
+        return torch.cat([self._uniform_pairs(count - focused), self._focus_pairs(focused)]), {}
+
+    def _uniform_pairs(self, count: int) -> torch.Tensor:
         current = (self._rand(count) * (self.episode_len - 1)).long()
         max_k = torch.clamp(self.episode_len - 1 - current, max=self.horizon)
         k = 1 + (self._rand(count) * max_k).long()
-        steps = torch.stack([current, current + k], dim=1)
-        return (self._draw_slots(count)[:, None] * self.episode_len + steps).reshape(-1), {}
+        steps = torch.stack([current, current + k], dim=1)  # (count, 2)
+        return (self._draw_slots(count)[:, None] * self.episode_len + steps).reshape(-1)
+
+    def _focus_pairs(self, count: int) -> torch.Tensor:
+        if count == 0:
+            return torch.empty(0, dtype=torch.long)
+        rows = self.focus_rows[torch.randint(len(self.focus_rows), (count,), generator=self._rng)]
+        step = rows % self.episode_len  # (count,), >= 1
+        earliest = torch.clamp(step - self.horizon, min=0)
+        current = earliest + (self._rand(count) * (step - earliest)).long()  # in [step - H, step - 1]
+        last = torch.clamp(current + self.horizon, max=self.episode_len - 1)  # the farthest goal allowed
+        goal = step + (self._rand(count) * (last - step + 1)).long()  # in [step, last]
+        first = rows - step
+        return torch.stack([first + current, first + goal], dim=1).reshape(-1)

@@ -11,6 +11,12 @@ prediction of the goal frame from the current slots and the real actions in betw
 hierarchy hands the policy are such predictions, blurrier than real frames, and a policy trained on
 real frames alone does not reach them (README, "WorldDP").
 
+With ``policy.contact_focus=[OBJECT, ...]`` (names of the task's objects; not in the paper) a fraction
+``policy.contact_focus_fraction`` of each batch's pairs straddle a frame in which the gripper touches one of
+them (``PolicyPairSampler``): a button press or a handle pull is 1-3 % of the scene's play frames, and
+uniform pairs rarely ask the policy for one. Validation then also reports the chunk errors on held-out
+pairs drawn that way (``focus_*``).
+
 With ``policy.init_from=RUN`` (a ``stage=policy`` run on the same cache and of the same shape) training
 starts from that run's weights under this run's own schedule: more steps without paying for the first ones.
 """
@@ -25,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from worlddp.data import keys as dk
 from worlddp.data.windows import VAL_BATCHES, fixed_batches
-from worlddp.envs import keys
+from worlddp.envs import get_task, keys
 from worlddp.modules.diffusion import (
     DiffusionPolicy,
     policy_context,
@@ -125,6 +131,29 @@ def start_from(cfg: DictConfig, slot_card: dict, policy: DiffusionPolicy) -> boo
     return True
 
 
+def contact_focus(cfg: DictConfig, data) -> torch.Tensor | None:
+    """``policy.contact_focus``: the play rows in which the gripper touches one of the named objects."""
+    names = cfg.policy.get("contact_focus")
+    if not names:
+        return None
+    objects = get_task(data.task).objects
+    unknown = [name for name in names if name not in objects]
+    if unknown:
+        raise ValueError(f"policy.contact_focus={list(names)}: {unknown} not among {data.task}'s objects {objects}")
+    rows = data.contact_rows([objects.index(name) for name in names])
+    if not len(rows):
+        raise ValueError(f"policy.contact_focus={list(names)}: the play of {data.root} never touches them")
+    return rows
+
+
+def focus_batches(data, rows: torch.Tensor | None, batch_size: int, horizon: int) -> list:
+    """Fixed held-out batches whose pairs all straddle a focus row; none without focus rows in that split."""
+    split = data.held_out_split
+    if rows is None or not torch.isin(rows // data.episode_len, data.slots(split)).any():
+        return []
+    return fixed_batches(data.policy_pairs(batch_size, split, horizon, rows, focus_fraction=1.0), seed=2)
+
+
 def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     data, slot_card = open_slot_data(cfg)
     policy = build_policy(cfg, slot_card)
@@ -133,7 +162,9 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     horizon = policy.cfg.horizon
     train_cfg = TrainConfig(**OmegaConf.to_container(cfg.train))
     generator = torch.Generator().manual_seed(train_cfg.seed)
-    buffer = data.policy_pairs(cfg.batch_size, split="train", horizon=horizon)
+    focus = contact_focus(cfg, data)
+    fraction = cfg.policy.contact_focus_fraction if focus is not None else 0.0
+    buffer = data.policy_pairs(cfg.batch_size, split="train", horizon=horizon, focus_rows=focus, focus_fraction=fraction)
     fitting = fixed_batches(buffer, seed=train_cfg.seed + 1000) + [
         buffer.sample() for _ in range(NORMALIZER_BATCHES - VAL_BATCHES)
     ]
@@ -145,6 +176,7 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     buffer.set_rng(generator)
     split = data.held_out_split
     val = fixed_batches(data.policy_pairs(cfg.batch_size, split=split, horizon=horizon), seed=1)
+    focus_val = focus_batches(data, focus, cfg.batch_size, horizon)
 
     def loss_fn(model, pairs):
         if imagine is not None:
@@ -152,7 +184,10 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
         return {"loss": model.loss(pair_context(pairs), pairs[dk.ACTION_CHUNK])}
 
     def evaluate(step: int) -> dict:
-        return chunk_errors(policy, val, mean_chunk)
+        errors = chunk_errors(policy, val, mean_chunk)
+        if focus_val:
+            errors |= {f"focus_{name}": value for name, value in chunk_errors(policy, focus_val, mean_chunk).items()}
+        return errors
 
     logger = make_logger(cfg.logger.backend, out_dir, "policy", cfg.logger.mode)
     trainer = Trainer(
@@ -173,5 +208,7 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
         "val_pairs": VAL_BATCHES * cfg.batch_size,
         "imagined_goals": cfg.policy.get("imagined_goals"),
         "init_from": cfg.policy.get("init_from"),
+        "contact_focus": None if focus is None else list(cfg.policy.contact_focus),
+        "contact_focus_fraction": fraction,
     }
     return finish_run(trainer, cfg, out_dir, "policy", extra)
