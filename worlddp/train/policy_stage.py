@@ -164,7 +164,7 @@ def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
     generator = torch.Generator().manual_seed(train_cfg.seed)
     focus = contact_focus(cfg, data)
     fraction = cfg.policy.contact_focus_fraction if focus is not None else 0.0
-    buffer = data.policy_pairs(cfg.batch_size, split="train", horizon=horizon, focus_rows=focus, focus_fraction=fraction)
+    buffer = data.policy_pairs(cfg.batch_size, "train", horizon, focus_rows=focus, focus_fraction=fraction)
     fitting = fixed_batches(buffer, seed=train_cfg.seed + 1000) + [
         buffer.sample() for _ in range(NORMALIZER_BATCHES - VAL_BATCHES)
     ]
