@@ -25,6 +25,8 @@ from worlddp.envs.suites import load_suite
 from worlddp.eval.harness import summarise
 
 SLIDES = ["drawer_open", "drawer_close", "window_open", "window_close"]
+SLIDE_MOVED = 0.05  # metres nearer the goal for a slide to count as moved as asked
+MOVED_COLUMNS = ["slides moved as asked", "buttons toggled as asked"]
 COLUMNS = {"scene-direct": ["button_0", "button_1", *SLIDES], "scene-composite": SLIDES}
 
 
@@ -59,6 +61,20 @@ def cell(summary: dict, name: str) -> str:
     return "-" if n == 0 else f"{round(summary[f'success_{name}'] * n)}/{n}"
 
 
+def moved_as_asked(records: list[dict]) -> list[str]:
+    """``moved/asked`` for the slides and for the buttons over the records' objects (see the module's text)."""
+    counts = {"slides": [0, 0], "buttons": [0, 0]}  # [moved as asked, asked]
+    for record in records:
+        for name, start, end in zip(record["objects"], record["initial_distance"], record["final_distance"]):
+            if name in SLIDE_JOINTS and start > SLIDE_MOVED:
+                counts["slides"][0] += end < start - SLIDE_MOVED
+                counts["slides"][1] += 1
+            elif name.startswith("button") and start > 0.5:  # a button's distance is 0 (matching) or 1
+                counts["buttons"][0] += end < 0.5
+                counts["buttons"][1] += 1
+    return [f"{moved}/{asked}" for moved, asked in counts.values()]
+
+
 def row(run: Path, metrics: dict, address: dict[str, int]) -> list:
     """One run's cells: success, each kind of episode's successes, the button press, the goals lost."""
     task = metrics["task"]
@@ -67,7 +83,8 @@ def row(run: Path, metrics: dict, address: dict[str, int]) -> list:
     undone = sum(r["success_any_step"] and not r["success"] for r in records)
     press = [f"{summary['button_press']:.0%}"] if task == "scene-composite" else []
     cells = [cell(summary, name) for name in COLUMNS[task]]
-    return [run.name, f"{summary['success']:.0%}", *cells, *press, undone, len(records)]
+    moved = moved_as_asked(records)
+    return [run.name, f"{summary['success']:.0%}", *cells, *press, *moved, undone, len(records)]
 
 
 def main() -> None:
@@ -85,9 +102,8 @@ def main() -> None:
         if task_rows:
             press = ["button press"] if task == "scene-composite" else []
             print(f"\n{task}\n")
-            print_table(
-                ["run", "success", *COLUMNS[task], *press, "at the goal once, not at the end", "episodes"], task_rows
-            )
+            columns = ["run", "success", *COLUMNS[task], *press, *MOVED_COLUMNS]
+            print_table([*columns, "at the goal once, not at the end", "episodes"], task_rows)
 
 
 if __name__ == "__main__":
