@@ -345,3 +345,24 @@ def test_a_launch_the_pipeline_cannot_honour_is_refused(tmp_path):
     with pytest.raises(ValueError, match="leave python=null"):
         run_pipeline(experiment, tmp_path / "run", python="/usr/bin/python3", launch="forkserver")
     assert not (tmp_path / "run").exists(), "refused before anything is written"
+
+
+def test_a_refined_policy_trains_from_the_policy_stage_and_every_evaluation_uses_it(tmp_path):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.pipeline.stages import plan_stages
+
+    refine = "+experiment.policy_refine=['policy.contact_focus=[cube]','train.lr=1e-3']"
+    plain = composed("pipeline", ["experiment=state-micro", "experiment.ablations=[]"]).experiment
+    exp = composed("pipeline", ["experiment=state-micro", "experiment.ablations=[]", refine]).experiment
+    root = tmp_path / "run"
+    stages = {stage.name: stage for stage in plan_stages(exp, root)}
+    names, before = list(stages), [s.name for s in plan_stages(plain, root)]
+    at = names.index("policy") + 1
+    assert names[at] == "policy-refine" and names[:at] + names[at + 1 :] == before
+    policy, refined = stages["policy"].overrides, stages["policy-refine"].overrides
+    assert refined == [*policy, f"policy.init_from={root / 'policy'}", "policy.contact_focus=[cube]", "train.lr=1e-3"]
+    evaluations = [s for s in stages.values() if s.recipe == "evaluate.py"]
+    assert evaluations and all(f"policy_run={root / 'policy-refine'}" in s.overrides for s in evaluations)
+    with_rows = composed("pipeline", ["experiment=state-micro", refine]).experiment  # ablations: [wo_gc]
+    with pytest.raises(ValueError, match="leave policy_refine out of an experiment with ablations"):
+        plan_stages(with_rows, root)

@@ -12,6 +12,10 @@ action_replay: []
 # dynamics overrides per member, e.g. [[train.seed=1]]: WorldDP's imagined frames then cost the least favourable
 # member's prediction (recipes/evaluate.py ensemble_runs=); [] for none.
 ensemble: []
+# The DP trained further from the policy stage's weights (stage policy-refine, policy.init_from), with these
+# overrides after the policy stage's, e.g. ["policy.contact_focus=[button_0,button_1,drawer,window]"]; every
+# evaluation then uses it. [] for none.
+policy_refine: []
 render: []
 backbone: []
 oce: []

@@ -17,6 +17,11 @@ dynamics: [batch_size=64, threads=1, dynamics.window=100, dynamics.hidden=128, d
 contact: [batch_size=256, threads=1, train.steps=10000, train.eval_every=2500]
 policy: [policy=dp40, policy.hidden=128, policy.depth=4, policy.dropout=0.0, batch_size=64, threads=1, train.steps=3000,
          train.lr=3e-3, train.final_lr=1e-6, train.weight_decay=1e-6, train.eval_every=1000]   # as state-cube-single's
+# The DP trained 3 000 steps more with half of each batch straddling a touch of a button, the drawer or the window
+# (policy.contact_focus; not in the paper): on ssd3's rebuilt models the two scene validation suites sum to 11 of 40
+# against 9 (scene-direct 50 % against 40 %, the drawer opened in 2 of 4 against 0; composite 1 against 1 of 20;
+# docs/entity-track.md, "The DP trained on pairs that straddle a contact"). Every evaluation, DP40's too, uses it.
+policy_refine: [train.lr=1e-3, "policy.contact_focus=[button_0,button_1,drawer,window]"]
 evaluate_wm: [planner_horizon=2]                           # the scene's planner: 2 x 33 steps
 # The paper's terminal cost here: with the running cost (state-cube-single.yaml) scene-direct scored 30 % against 34 %
 # (README, "A cost on every imagined frame").

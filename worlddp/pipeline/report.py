@@ -15,6 +15,7 @@ CURVES = {  # stage directory: (its training stage, title, the validation scalar
     "dynamics": ("dynamics", "world model: open-loop error / copying", WM_RATIOS),
     "contact": ("contact", "contact head: validation AUROC", None),  # every auroc_* scalar
     "policy": ("policy", "DP: sampled-chunk MSE / baseline chunk", DP_RATIOS),
+    "policy-refine": ("policy", "DP trained further (policy_refine): sampled-chunk MSE / baseline chunk", DP_RATIOS),
     "dynamics-patches": (
         "dynamics",
         "patch-state world model (DINO-WM, w/o OCE): open-loop error / copying",

@@ -5,7 +5,8 @@ evaluate (WorldDP with each planner, and DP) -> report; on the entity-state trac
 encode writes entity tokens straight from the play data, with no render, features or oce stage (and, with
 ``action_replay``, collect-replay and encode-replay add play's actions replayed from new starts to the world
 model's data; with ``ensemble``, dynamics-member1... train more CDiTs on the world model's latent actions,
-and WorldDP's evaluations plan with all of them). An
+and WorldDP's evaluations plan with all of them; with ``policy_refine``, policy-refine trains the DP further
+from the policy stage's weights and every evaluation uses it). An
 experiment with a ``table`` section then trains the baselines and ablations (patch states, their world
 model, contact head and DP, DP100, HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows
 (``conf/row/``). Each stage runs its recipe as a user would (``python -m worlddp.recipes.NAME``, in a fresh
@@ -52,6 +53,7 @@ TRAINING = (
     "dynamics",
     "contact",
     "policy",
+    "policy-refine",
     "dynamics-patches",
     "contact-patches",
     "policy-patches",
@@ -131,13 +133,14 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
     """The stages of experiment ``exp`` with every path under ``root``."""
     data = root / "data"
     trained = lambda name: f"{name}_run={root / name}"  # noqa: E731
-    on_slots = [f"data={data}", f"slots={SLOTS_PLACEHOLDER}"]
+    on_slots = _on_slots(root)
     stages = [
         Stage("collect", "collect.py", [f"task={exp.task}", f"out={data}", *exp.collect]),
         *_state_stages(exp, root),
         Stage("dynamics", "train.py", _dynamics_arguments(exp, root)),
         Stage("contact", "train.py", ["stage=contact", *on_slots, *exp.contact]),
         Stage("policy", "train.py", ["stage=policy", *on_slots, *exp.policy]),
+        *_refine_stages(exp, root),
         *_member_stages(exp, root),
         Stage("evaluate_wm", "evaluate_wm.py", [trained("dynamics"), trained("contact"), *exp.evaluate_wm]),
     ]
@@ -151,7 +154,7 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
                     [f"task={task}", f"suite={suite}", *suite_overrides, f"out={manifest}"],
                 )
             )
-            common = [f"task={task}", f"suite={manifest}", trained("policy"), *exp.evaluate]
+            common = [f"task={task}", f"suite={manifest}", f"policy_run={_policy_run(exp, root)}", *exp.evaluate]
             for planner in exp.planners:
                 stages.append(
                     Stage(
@@ -180,10 +183,7 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
 def _table_stages(exp: DictConfig, root: Path) -> list[Stage]:
     """The baselines' and ablations' training stages, then one evaluation per row of ``table.rows``."""
     data, rendition, t = root / "data", rendition_of(exp), exp.table
-    on_slots, on_patches = (
-        [f"data={data}", f"slots={SLOTS_PLACEHOLDER}"],
-        [f"data={data}", f"slots={PATCHES_PLACEHOLDER}"],
-    )
+    on_slots, on_patches = _on_slots(root), [f"data={data}", f"slots={PATCHES_PLACEHOLDER}"]
     stages = [
         Stage(
             "patches",
@@ -210,6 +210,26 @@ def _row_stage(exp: DictConfig, root: Path, task: str, suite: str, row: str) -> 
     return Stage(f"eval-{task}-{suite}-{row}", "evaluate.py", arguments)
 
 
+def _refine_stages(exp: DictConfig, root: Path) -> list[Stage]:
+    """With ``experiment.policy_refine`` (overrides after the policy stage's, e.g. ``policy.contact_focus=[...]``):
+    the DP trained further from the policy stage's weights (``policy.init_from``) under its own schedule."""
+    if not exp.get("policy_refine"):
+        return []
+    if exp.get("ablations") or exp.get("table") is not None:
+        raise ValueError(
+            "experiment.policy_refine: the paper's rows (ablations, table) read RUNS/policy, not the refined DP; "
+            "leave policy_refine out of an experiment with ablations or a table"
+        )
+    init = f"policy.init_from={root / 'policy'}"
+    arguments = ["stage=policy", *_on_slots(root), *exp.policy, init, *exp.policy_refine]
+    return [Stage("policy-refine", "train.py", arguments)]
+
+
+def _policy_run(exp: DictConfig, root: Path) -> Path:
+    """The DP every evaluation uses: the refined one where the experiment refines it."""
+    return root / ("policy-refine" if exp.get("policy_refine") else "policy")
+
+
 def _member_names(exp: DictConfig) -> list[str]:
     return [f"dynamics-member{k}" for k in range(1, len(exp.get("ensemble") or []) + 1)]
 
@@ -231,8 +251,12 @@ def _member_stages(exp: DictConfig, root: Path) -> list[Stage]:
 
 def _dynamics_arguments(exp: DictConfig, root: Path) -> list[str]:
     """The world model's training arguments (its ensemble members' too)."""
-    on_slots = [f"data={root / 'data'}", f"slots={SLOTS_PLACEHOLDER}"]
-    return ["stage=dynamics", *on_slots, *_replay_windows(exp, root), *exp.dynamics]
+    return ["stage=dynamics", *_on_slots(root), *_replay_windows(exp, root), *exp.dynamics]
+
+
+def _on_slots(root: Path) -> list[str]:
+    """The training stages' data arguments: the play data and its state cache."""
+    return [f"data={root / 'data'}", f"slots={SLOTS_PLACEHOLDER}"]
 
 
 def _ensemble_runs(exp: DictConfig, root: Path) -> list[str]:
