@@ -20,8 +20,8 @@ import worlddp  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from worlddp.data import keys as dk
 from worlddp.data.windows import fixed_batches
 from worlddp.runs.builders import build_policy
-from worlddp.runs.reading import load_run, run_config
-from worlddp.train.policy_stage import chunk_errors, contact_focus
+from worlddp.runs.reading import load_run, run_config, same_path
+from worlddp.train.policy_stage import chunk_errors, contact_focus, focus_batches
 from worlddp.train.world_model_stage import open_slot_data
 
 BATCHES = 16  # held-out batches of each kind
@@ -37,16 +37,14 @@ def main() -> None:
     data, slot_card = open_slot_data(cfg)
     horizon, size = cfg.policy.horizon, cfg.batch_size
     focus = contact_focus(OmegaConf.merge(cfg, {"policy": {"contact_focus": args.objects}}), data)
-    split = data.held_out_split
-    uniform = fixed_batches(data.policy_pairs(size, split, horizon), seed=1, count=BATCHES)
-    focused = data.policy_pairs(size, split, horizon, focus, focus_fraction=1.0)
-    straddling = fixed_batches(focused, seed=2, count=BATCHES)
+    uniform = fixed_batches(data.policy_pairs(size, data.held_out_split, horizon), seed=1, count=BATCHES)
+    straddling = focus_batches(data, focus, size, horizon, count=BATCHES)
     train = fixed_batches(data.policy_pairs(size, "train", horizon), seed=1000)
     mean_chunk = torch.cat([b[dk.ACTION_CHUNK] for b in train]).mean(0)  # (H, 5): the same for every run
     rows = []
     for run in args.runs:
         other = run_config(run, "policy")
-        if other.data != cfg.data or other.slots != cfg.slots:
+        if not same_path(other.data, cfg.data) or other.slots != cfg.slots:
             raise ValueError(f"{run} trained on {other.data} slots {other.slots}, {args.runs[0]} on another cache")
         _, policy = load_run(run, lambda c: build_policy(c, slot_card), "policy")
         policy.requires_grad_(False).eval()

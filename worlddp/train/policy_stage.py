@@ -146,12 +146,14 @@ def contact_focus(cfg: DictConfig, data) -> torch.Tensor | None:
     return rows
 
 
-def focus_batches(data, rows: torch.Tensor | None, batch_size: int, horizon: int) -> list:
-    """Fixed held-out batches whose pairs all straddle a focus row; none without focus rows in that split."""
+def focus_batches(data, rows: torch.Tensor | None, batch_size: int, horizon: int, count: int = VAL_BATCHES) -> list:
+    """``count`` fixed held-out batches whose pairs all straddle a focus row; none without focus rows in that
+    split."""
     split = data.held_out_split
     if rows is None or not torch.isin(rows // data.episode_len, data.slots(split)).any():
         return []
-    return fixed_batches(data.policy_pairs(batch_size, split, horizon, rows, focus_fraction=1.0), seed=2)
+    pairs = data.policy_pairs(batch_size, split, horizon, rows, focus_fraction=1.0)
+    return fixed_batches(pairs, seed=2, count=count)
 
 
 def train_policy(cfg: DictConfig, out_dir: Path) -> dict:
