@@ -46,7 +46,8 @@ leave_placed: false   # worlddp: once the object the contact term asks to touch 
                       # distance), ask for no contact instead (not in the paper: its reference keeps asking)
 grasp_first: false    # worlddp, entity states: from a start where the contact head sees the object free, plan towards
                       # its grasp first (a cube held where it lies; the scene: a button's top or a handle reached),
-                      # every object where it is (worlddp.planning.grasp_goal; not in the paper)
+                      # every object where it is (worlddp.planning.grasp_goal; not in the paper); true: for every
+                      # object, [NAME, ...]: for the named objects only, e.g. [button_0,button_1]
 hold_at_goal: false   # worlddp: where the observed states put every scored object at its goal (within a tenth of
                       # its start distance), the arm keeps the pose where the goal was reached (worlddp.policy.hold;
                       # not in the paper)

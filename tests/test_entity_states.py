@@ -39,6 +39,7 @@ from worlddp.envs.entities import (
     slide_objects,
 )
 from worlddp.eval.diagnostics import episode_diagnostics
+from worlddp.eval.methods import grasped_first
 from worlddp.modules.diffusion import DiffusionPolicy, DiffusionPolicyConfig
 from worlddp.modules.dynamics import CDiT, CDiTConfig, ContactHead, ContactHeadConfig
 from worlddp.modules.oce import SLOTS
@@ -518,6 +519,32 @@ def test_grasp_first_on_the_scene_plans_a_reach_to_the_object_that_differs_from_
     masks = source(slots, goal, zero, torch.zeros(1, 3), torch.zeros(1, 3), chosen, torch.ones(1, 5)).target
     assert torch.allclose(starts[0][GOAL_SLOTS], reach(slots, torch.tensor([window])))
     assert is_grasp_plan(masks).tolist() == [True]
+
+
+def test_grasp_first_for_named_objects_reaches_those_first_and_plans_the_others_towards_their_goal(monkeypatch):
+    task = "scene-direct"
+    spec, encoder = get_task(task), _unit_encoder(task)
+    button, window = spec.objects.index("button_0"), spec.objects.index("window")
+    reach = GraspGoal(encoder, _scene_layout(spec), first=[button])
+    source = tiny_state_worlddp(task, encoder, grasp_goal=reach).scheduler.source
+    monkeypatch.setattr(source.planner.env.cost, "contact_probs", lambda slots: torch.zeros(*slots.shape[:-2], 5))
+    slots = torch.zeros(2, len(spec.entities), ENTITY_WIDTH)
+    goal = slots.clone()
+    goal[0, 2 + button, 0] = 1.0  # row 0: the button toggled
+    goal[1, 2 + window, 0] = 0.2  # row 1: the window open
+    zeros, chosen = torch.zeros(2, dtype=torch.long), torch.tensor([button, window])
+    masks = source(slots, goal, zeros, torch.zeros(2, 3), torch.zeros(2, 3), chosen, torch.ones(2, 5)).target
+    assert is_grasp_plan(masks).tolist() == [True, False], "only the named button is reached first"
+
+
+def test_grasp_first_names_objects_of_the_task_and_refuses_others():
+    objects = get_task("scene-direct").objects
+    with pytest.raises(ValueError, match=r"\['cube_2'\] not among scene-direct's objects"):
+        grasped_first("scene-direct", ["button_0", "cube_2"])
+    assert grasped_first("scene-direct", True) is None, "true: every object"
+    assert grasped_first("scene-direct", "drawer") == [objects.index("drawer")]
+    names = ["button_1", "button_0"]
+    assert grasped_first("scene-direct", names) == [objects.index(name) for name in names]
 
 
 def test_a_button_or_handle_is_reached_within_three_centimetres_and_a_cube_never_by_distance():

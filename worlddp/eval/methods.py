@@ -166,14 +166,30 @@ def _skip_placed(cfg: DictConfig) -> bool:
 
 def _grasp_goal(cfg: DictConfig, trained: TrainedPolicy) -> GraspGoal | None:
     """``grasp_first``'s grasp (cubes) and reach (buttons, handles) states, on the entity-state track only
-    (they read object positions from entity tokens)."""
+    (they read object positions from entity tokens): of every object (true) or of the named ones."""
     if not cfg.grasp_first:
         return None
     if not isinstance(trained.encoder, EntityStateEncoder):
         raise ValueError(
             "grasp_first=true reads object positions from entity tokens: use an entity-state run (states=entities)"
         )
-    return GraspGoal(trained.encoder, task_layout(cfg.task))
+    return GraspGoal(trained.encoder, task_layout(cfg.task), grasped_first(cfg.task, cfg.grasp_first))
+
+
+def grasped_first(task: str, grasp_first) -> list[int] | None:
+    """The indices of the objects ``grasp_first`` (true, a name or a list of names) names; None for true:
+    every object."""
+    if grasp_first is True:
+        return None
+    names = [grasp_first] if isinstance(grasp_first, str) else list(grasp_first)
+    objects = get_task(task).objects
+    unknown = [name for name in names if name not in objects]
+    if unknown:
+        raise ValueError(
+            f"grasp_first={names}: {unknown} not among {task}'s objects {objects}; name some of them, or "
+            "set grasp_first=true for every one"
+        )
+    return [objects.index(name) for name in names]
 
 
 def _label(cfg: DictConfig) -> dict:
@@ -279,7 +295,7 @@ def worlddp_method(cfg: DictConfig) -> Method:
             "behind_ratio": cfg.behind_ratio,
             "skip_placed": skip_placed,
             "leave_placed": cfg.leave_placed,
-            "grasp_first": cfg.grasp_first,
+            "grasp_first": list(cfg.grasp_first) if OmegaConf.is_list(cfg.grasp_first) else cfg.grasp_first,
             "hold_at_goal": cfg.hold_at_goal,
             "stages": stages,
             "policy_horizon": trained.policy.cfg.horizon,

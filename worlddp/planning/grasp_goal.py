@@ -96,13 +96,18 @@ class GraspGoal(nn.Module):
         encoder: the ``EntityStateEncoder`` whose normalisation the tokens carry.
         layout: the task's ``EntityLayout`` (its anchors place the scene's handles and buttons); None: every
             object is a cube, reached at its centre.
+        first: the objects (indices) that are grasped or reached before their goal is planned for; None:
+            every one. The others are planned towards their goal from any start.
     """
 
-    def __init__(self, encoder: EntityStateEncoder, layout: EntityLayout | None = None):
+    def __init__(self, encoder: EntityStateEncoder, layout: EntityLayout | None = None, first=None):
         super().__init__()
         self.encoder, self.layout = encoder, layout
         kinds = ["cube"] * (encoder.slot_shape[0] - FIRST_OBJECT_SLOT) if layout is None else layout.entities[2:]
         reaches = reaches_of(kinds)
+        planned_first = torch.zeros(len(kinds), dtype=torch.bool)
+        planned_first[slice(None) if first is None else list(first)] = True
+        self.register_buffer("first", planned_first)  # (O,) bool
         self.register_buffer("offsets", torch.tensor([r.offset for r in reaches]))  # (O, 3)
         self.register_buffer("closures", torch.tensor([r.closure for r in reaches]))  # (O,)
         self.register_buffer("turns", torch.tensor([r.yaw is not None for r in reaches]))  # (O,) bool

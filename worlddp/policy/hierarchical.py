@@ -230,10 +230,12 @@ class PlannedSubgoals(nn.Module):
         return reached_objects(self.planner.env.cost, self.grasp_goal, slots)
 
     def _needs_grasp(self, slots: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
-        """(R,) bool: grasp-first rows whose object to touch (``ref``, one-hot) is not reached."""
+        """(R,) bool: grasp-first rows whose object to touch (``ref``, one-hot), one of those grasped first
+        (``GraspGoal.first``), is not reached."""
         if self.grasp_goal is None:
             return torch.zeros(len(slots), dtype=torch.bool, device=slots.device)
-        return (ref > 0).any(-1) & ~(self._reached(slots) & (ref > 0)).any(-1)
+        wanted = (ref > 0) & self.grasp_goal.first  # (R, O)
+        return wanted.any(-1) & ~(self._reached(slots) & wanted).any(-1)
 
     def ends_plan(self, slots: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """(R,) bool: rows whose grasp plan (``target`` masks (R, N)) is done, an object now reached in
