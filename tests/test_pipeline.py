@@ -366,3 +366,23 @@ def test_a_refined_policy_trains_from_the_policy_stage_and_every_evaluation_uses
     with_rows = composed("pipeline", ["experiment=state-micro", refine]).experiment  # ablations: [wo_gc]
     with pytest.raises(ValueError, match="leave policy_refine out of an experiment with ablations"):
         plan_stages(with_rows, root)
+
+
+def test_a_task_s_own_evaluation_overrides_follow_the_shared_ones_for_that_task_only(tmp_path):
+    from worlddp.pipeline.dry_run import composed
+    from worlddp.pipeline.stages import plan_stages
+
+    scene = ["experiment=state-micro", "experiment.ablations=[]", "experiment.task=scene-direct"]
+    base = [*scene, "experiment.also_evaluate=[scene-composite]"]
+    exp = composed("pipeline", [*base, "+experiment.evaluate_task={scene-direct: ['leave_placed=true']}"]).experiment
+    evaluations = [s for s in plan_stages(exp, tmp_path) if s.recipe == "evaluate.py"]
+    direct = [s.overrides for s in evaluations if "task=scene-direct" in s.overrides]
+    composite = [s.overrides for s in evaluations if "task=scene-composite" in s.overrides]
+    assert direct and composite, "both tasks are evaluated"
+    shared = list(exp.evaluate)
+    after_shared = [o[o.index(shared[0]) : o.index(shared[0]) + len(shared) + 1] for o in direct]
+    assert all(seq == [*shared, "leave_placed=true"] for seq in after_shared), "right after the shared ones"
+    assert not any("leave_placed=true" in o for o in composite), "the other task keeps the shared overrides"
+    wrong = composed("pipeline", [*scene, "+experiment.evaluate_task={scene-composite: ['leave_placed=true']}"])
+    with pytest.raises(ValueError, match=r"evaluate_task names \['scene-composite'\], which state-micro does not"):
+        plan_stages(wrong.experiment, tmp_path)

@@ -6,3 +6,4 @@ defaults:
 name: state-scene-composite
 task: scene-composite
 also_evaluate: []
+evaluate_task: null   # scene-direct's own evaluation settings (state-scene-direct.yaml) do not apply

@@ -11,7 +11,14 @@ from omegaconf import DictConfig, OmegaConf
 from worlddp.envs import get_task
 from worlddp.envs.entities import ENTITY_WIDTH
 from worlddp.modules.backbones import DinoV2, PixelPatches
-from worlddp.pipeline.stages import override_value, plan_stages, rendition_of, stage_groups, states_of
+from worlddp.pipeline.stages import (
+    evaluate_overrides,
+    override_value,
+    plan_stages,
+    rendition_of,
+    stage_groups,
+    states_of,
+)
 from worlddp.planning import PlannerConfig
 from worlddp.planning.config import check_time_scale
 from worlddp.runs.builders import (
@@ -135,7 +142,9 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
             )
         for name in exp.planners:
             planner = PlannerConfig.from_config(
-                composed("evaluate", [f"task={task}", f"planner={name}", "policy_run=DRY", *exp.evaluate]).planner
+                composed(
+                    "evaluate", [f"task={task}", f"planner={name}", "policy_run=DRY", *evaluate_overrides(exp, task)]
+                ).planner
             )
             check_time_scale(
                 planner,
@@ -156,7 +165,7 @@ def dry_run(exp: DictConfig, log=print) -> list[dict]:
             )
     stage_groups(exp, plan_stages(exp, Path("DRY")))  # refuses an experiment.concurrent that may not run at once
     for row in exp.get("ablations") or []:  # composing the row's evaluation refuses a row conf/row/ lacks
-        composed("evaluate", [f"task={exp.task}", f"row={row}", "runs=DRY", *exp.evaluate])
+        composed("evaluate", [f"task={exp.task}", f"row={row}", "runs=DRY", *evaluate_overrides(exp, exp.task)])
     log(
         f"experiment {exp.name}: task {exp.task}, {states}, episodes of {episode_len} steps — every model built, "
         "settings agree"

@@ -154,7 +154,8 @@ def plan_stages(exp: DictConfig, root: Path) -> list[Stage]:
                     [f"task={task}", f"suite={suite}", *suite_overrides, f"out={manifest}"],
                 )
             )
-            common = [f"task={task}", f"suite={manifest}", f"policy_run={_policy_run(exp, root)}", *exp.evaluate]
+            common = [f"task={task}", f"suite={manifest}", f"policy_run={_policy_run(exp, root)}"]
+            common += evaluate_overrides(exp, task)
             for planner in exp.planners:
                 stages.append(
                     Stage(
@@ -206,8 +207,22 @@ def _table_stages(exp: DictConfig, root: Path) -> list[Stage]:
 def _row_stage(exp: DictConfig, root: Path, task: str, suite: str, row: str) -> Stage:
     """The evaluation of the paper row ``row`` (conf/row/) of ``task`` on ``suite``, from the runs under ``root``."""
     manifest = suite_manifest(root, task, suite)
-    arguments = [f"task={task}", f"suite={manifest}", f"row={row}", f"runs={root}", *exp.evaluate]
+    arguments = [f"task={task}", f"suite={manifest}", f"row={row}", f"runs={root}", *evaluate_overrides(exp, task)]
     return Stage(f"eval-{task}-{suite}-{row}", "evaluate.py", arguments)
+
+
+def evaluate_overrides(exp: DictConfig, task: str) -> list[str]:
+    """The evaluation overrides of ``task``: ``experiment.evaluate``'s, then ``experiment.evaluate_task``'s
+    for that task (``{TASK: [OVERRIDES]}``: a setting validated on one task only)."""
+    per_task = exp.get("evaluate_task") or {}
+    evaluated = [exp.task, *exp.also_evaluate]
+    unknown = [name for name in per_task if name not in evaluated]
+    if unknown:
+        raise ValueError(
+            f"experiment.evaluate_task names {unknown}, which {exp.name} does not evaluate ({evaluated}): "
+            "name the experiment's task or one of its also_evaluate tasks"
+        )
+    return [*exp.evaluate, *per_task.get(task, [])]
 
 
 def _refine_stages(exp: DictConfig, root: Path) -> list[Stage]:
