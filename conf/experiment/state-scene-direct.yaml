@@ -32,9 +32,9 @@ evaluate_wm: [planner_horizon=2]                           # the scene's planner
 # it held in the four solved episodes only (8 %; "Scene-composite with the experiment's present settings").
 evaluate: [workers=2, videos=0, planner.optim_steps=10, hold_at_goal=true]
 # Scene-direct only: a free start plans a reach to the button to toggle first (grasp-first for the buttons; not
-# in the paper). Reach-first for every object had traded drawer openings for buttons on every suite it ran on;
-# for the buttons alone, on the rebuilt ssd3's validation suite: 12 of 20 against 10 (button 0 2/6 -> 4/6,
-# the drawer openings kept; docs/entity-track.md, "Reach-first for the buttons only"). Composite keeps the shared
+# in the paper). Reach-first for every object traded slides for buttons on the old ssd3's test suite and the
+# rebuilt one's validation suite; for the buttons alone, on that validation suite: 12 of 20 against 10 (button 0
+# 2/6 -> 4/6, the drawer openings kept; docs/entity-track.md, "Reach-first for the buttons only"). Composite keeps the shared
 # settings: its validation suite rejected reach-first ("The scene's contact head chosen on validation suites").
 evaluate_task:
   scene-direct: ["grasp_first=[button_0,button_1]", leave_placed=true]
