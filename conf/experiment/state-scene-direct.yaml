@@ -33,9 +33,10 @@ evaluate_wm: [planner_horizon=2]                           # the scene's planner
 evaluate: [workers=2, videos=0, planner.optim_steps=10, hold_at_goal=true]
 # Scene-direct only: a free start plans a reach to the button to toggle first (grasp-first for the buttons; not
 # in the paper). Reach-first for every object traded slides for buttons on the old ssd3's test suite and the
-# rebuilt one's validation suite; for the buttons alone, on that validation suite: 12 of 20 against 10 (button 0
-# 2/6 -> 4/6, the drawer openings kept; docs/entity-track.md, "Reach-first for the buttons only"). Composite keeps the shared
-# settings: its validation suite rejected reach-first ("The scene's contact head chosen on validation suites").
+# rebuilt one's validation suite; for the buttons alone, on that validation suite: 12 of 20 against 10 (button
+# 0 2/6 -> 4/6, the drawer openings kept), and on the test suite 54 % against 40 % (10 gained, 3 lost;
+# docs/entity-track.md, "Reach-first for the buttons only"). Composite keeps the shared settings: its validation
+# suite rejected reach-first ("The scene's contact head chosen on validation suites").
 evaluate_task:
   scene-direct: ["grasp_first=[button_0,button_1]", leave_placed=true]
 also_evaluate: [scene-composite]

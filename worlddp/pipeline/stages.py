@@ -6,7 +6,8 @@ encode writes entity tokens straight from the play data, with no render, feature
 ``action_replay``, collect-replay and encode-replay add play's actions replayed from new starts to the world
 model's data; with ``ensemble``, dynamics-member1... train more CDiTs on the world model's latent actions,
 and WorldDP's evaluations plan with all of them; with ``policy_refine``, policy-refine trains the DP further
-from the policy stage's weights and every evaluation uses it). An
+from the policy stage's weights and every evaluation uses it; ``evaluate_task`` adds one task's own evaluation
+overrides after the shared ``evaluate``). An
 experiment with a ``table`` section then trains the baselines and ablations (patch states, their world
 model, contact head and DP, DP100, HECRL*'s subgoal generator, LeWM) and evaluates the paper's rows
 (``conf/row/``). Each stage runs its recipe as a user would (``python -m worlddp.recipes.NAME``, in a fresh
