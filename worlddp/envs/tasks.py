@@ -50,6 +50,17 @@ class TaskSpec:
     def is_scene(self) -> bool:
         return self.success is scene_success
 
+    def object_indices(self, names, setting: str) -> list[int]:
+        """The indices among ``objects`` of ``names``, given by the option ``setting``; a name the task
+        lacks is refused, naming that option and the task's objects."""
+        unknown = [name for name in names if name not in self.objects]
+        if unknown:
+            raise ValueError(
+                f"{setting}={list(names)}: {unknown} not among {self.name}'s objects {list(self.objects)}; "
+                "name some of these"
+            )
+        return [self.objects.index(name) for name in names]
+
     def make_simulator(self, image_size: int = 224, look: str = "faithful", mode: str = "task") -> Simulator:
         return Simulator(self.ogbench_id, self.object_bodies, image_size, look, self.light_diffuse, mode)
 

@@ -182,14 +182,7 @@ def grasped_first(task: str, grasp_first) -> list[int] | None:
     if grasp_first is True:
         return None
     names = [grasp_first] if isinstance(grasp_first, str) else list(grasp_first)
-    objects = get_task(task).objects
-    unknown = [name for name in names if name not in objects]
-    if unknown:
-        raise ValueError(
-            f"grasp_first={names}: {unknown} not among {task}'s objects {objects}; name some of them, or "
-            "set grasp_first=true for every one"
-        )
-    return [objects.index(name) for name in names]
+    return get_task(task).object_indices(names, "grasp_first")
 
 
 def _label(cfg: DictConfig) -> dict:

@@ -136,11 +136,7 @@ def contact_focus(cfg: DictConfig, data) -> torch.Tensor | None:
     names = cfg.policy.get("contact_focus")
     if not names:
         return None
-    objects = get_task(data.task).objects
-    unknown = [name for name in names if name not in objects]
-    if unknown:
-        raise ValueError(f"policy.contact_focus={list(names)}: {unknown} not among {data.task}'s objects {objects}")
-    rows = data.contact_rows([objects.index(name) for name in names])
+    rows = data.contact_rows(get_task(data.task).object_indices(names, "policy.contact_focus"))
     if not len(rows):
         raise ValueError(f"policy.contact_focus={list(names)}: the play of {data.root} never touches them")
     return rows
